@@ -1,0 +1,16 @@
+//! GPU kernels against their CPU twins, on seeded random inputs at awkward sizes, outputs
+//! poisoned with NaN before each run. Runs on any adapter; CI uses lavapipe.
+
+mod common;
+
+mod activation;
+mod attention;
+mod elementwise;
+mod layernorm;
+mod layout;
+mod matmul;
+mod patch_embed;
+mod plan;
+mod resize;
+mod shaders;
+mod softmax;

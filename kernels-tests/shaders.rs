@@ -1,0 +1,44 @@
+//! Every shader family parses and validates with naga, without an adapter, and every file
+//! in `shaders/` is registered (so none is left untested).
+
+use hopgpu::gpu::validate_wgsl;
+use hopgpu::kernels::SHADERS;
+
+#[test]
+fn every_shader_validates_with_naga() {
+    for (family, source) in SHADERS {
+        if let Err(e) = validate_wgsl(family, source) {
+            panic!("{e}");
+        }
+    }
+}
+
+#[test]
+fn every_shader_file_is_registered() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .expect("shaders/ exists")
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(|n| n.strip_suffix(".wgsl"))
+                .map(String::from)
+        })
+        .collect();
+    files.sort();
+    let mut registered: Vec<String> = SHADERS.iter().map(|(f, _)| f.to_string()).collect();
+    registered.sort();
+    assert_eq!(
+        files, registered,
+        "shaders/*.wgsl and kernels::SHADERS differ"
+    );
+}
+
+#[test]
+fn invalid_wgsl_is_an_error_naming_the_family() {
+    let e = validate_wgsl("broken", "fn main( {")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("broken"), "{e}");
+}

@@ -1,0 +1,201 @@
+//! Adapter selection and the device: the one place that talks to `wgpu::Instance`.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+/// Environment variable: pick the first adapter whose name contains this (case-insensitive).
+pub const ADAPTER_ENV: &str = "HOPGPU_ADAPTER";
+
+/// Optional features that kernels may use when present; everything works without them.
+const OPTIONAL_FEATURES: wgpu::Features = wgpu::Features::SHADER_F16
+    .union(wgpu::Features::SUBGROUP)
+    .union(wgpu::Features::TIMESTAMP_QUERY);
+
+/// A GPU device with its queue, the adapter's limits, and the pipeline cache.
+///
+/// `Gpu` is `Send + Sync`; share one per process (creating a device is not free).
+pub struct Gpu {
+    pub(crate) device: wgpu::Device,
+    pub(crate) queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    features: wgpu::Features,
+    pub(crate) pipelines: Mutex<HashMap<String, Arc<super::pipeline::CachedPipeline>>>,
+    pub(crate) modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
+    submits: AtomicU64,
+    /// Errors wgpu reports outside an error scope (validation inside a submit, device loss).
+    pub(crate) uncaptured: Arc<Mutex<Vec<String>>>,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu")
+            .field("adapter", &self.info.name)
+            .finish()
+    }
+}
+
+impl Gpu {
+    /// Opens a device on the best adapter.
+    ///
+    /// `WGPU_BACKEND` (e.g. `vulkan`, `metal`, `dx12`) restricts the backends, and
+    /// `HOPGPU_ADAPTER` picks an adapter by (part of) its name, e.g. `llvmpipe` or `H100`.
+    /// The device gets the adapter's own limits, and SHADER_F16 / SUBGROUP / TIMESTAMP_QUERY
+    /// where the adapter has them.
+    pub fn new() -> Result<Gpu> {
+        let name = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty());
+        Self::with_adapter_name(name.as_deref())
+    }
+
+    /// Like [`Gpu::new`], choosing the first adapter whose name contains `name` (case-insensitive).
+    pub fn with_adapter_name(name: Option<&str>) -> Result<Gpu> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let adapter = match name {
+            Some(want) => {
+                let want_lc = want.to_lowercase();
+                let names: Vec<String> = adapters
+                    .iter()
+                    .map(|a| {
+                        let i = a.get_info();
+                        format!("{} ({:?})", i.name, i.backend)
+                    })
+                    .collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&want_lc))
+                    .ok_or_else(|| {
+                        Error::NoAdapter(format!(
+                            "{ADAPTER_ENV}={want} matches none of the adapters found: [{}]",
+                            names.join(", ")
+                        ))
+                    })?
+            }
+            None => {
+                let opts = wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::HighPerformance,
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    apply_limit_buckets: false,
+                };
+                match pollster::block_on(instance.request_adapter(&opts)) {
+                    Ok(a) => a,
+                    Err(e) => {
+                        return Err(Error::NoAdapter(format!(
+                            "{e}. On Linux without a GPU, install the Vulkan CPU driver \
+                             (Debian/Ubuntu: `apt-get install mesa-vulkan-drivers`) so that \
+                             lavapipe is available; WGPU_BACKEND={} restricts the backends searched",
+                            std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "<unset>".into())
+                        )))
+                    }
+                }
+            }
+        };
+        Self::from_adapter(adapter)
+    }
+
+    fn from_adapter(adapter: wgpu::Adapter) -> Result<Gpu> {
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let features = adapter.features() & OPTIONAL_FEATURES;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("hopgpu"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::Device(format!("could not open `{}`: {e}", info.name)))?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(e.to_string());
+            }
+        }));
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            features,
+            pipelines: Mutex::new(HashMap::new()),
+            modules: Mutex::new(HashMap::new()),
+            submits: AtomicU64::new(0),
+            uncaptured,
+        })
+    }
+
+    /// The adapter's name, e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`.
+    pub fn adapter_name(&self) -> &str {
+        &self.info.name
+    }
+
+    /// The adapter's backend and driver, for reports.
+    pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+
+    /// The limits the device was opened with (the adapter's own).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
+    /// The optional features that were enabled.
+    pub fn features(&self) -> wgpu::Features {
+        self.features
+    }
+
+    /// Whether GPU timestamps can be taken (per-dispatch profiling).
+    pub fn has_timestamps(&self) -> bool {
+        self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Whether subgroup operations are available to shaders.
+    pub fn has_subgroups(&self) -> bool {
+        self.features.contains(wgpu::Features::SUBGROUP)
+    }
+
+    /// How many command submissions this device has made (all plans and transfers).
+    pub fn submit_count(&self) -> u64 {
+        self.submits.load(Ordering::Relaxed)
+    }
+
+    /// Largest byte size one storage binding may have on this adapter.
+    pub fn max_binding_bytes(&self) -> u64 {
+        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+    }
+
+    pub(crate) fn submit(&self, cb: wgpu::CommandBuffer) -> wgpu::SubmissionIndex {
+        self.submits.fetch_add(1, Ordering::Relaxed);
+        self.queue.submit(std::iter::once(cb))
+    }
+
+    /// Blocks until all submitted work is done, then reports any error wgpu raised meanwhile.
+    pub(crate) fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Device(format!("waiting for the GPU failed: {e}")))?;
+        self.take_uncaptured()
+    }
+
+    pub(crate) fn take_uncaptured(&self) -> Result<()> {
+        let mut errs = self
+            .uncaptured
+            .lock()
+            .map_err(|_| Error::Device("error sink poisoned".into()))?;
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            let msg = errs.join("; ");
+            errs.clear();
+            Err(Error::Device(msg))
+        }
+    }
+}

@@ -1,0 +1,270 @@
+//! Batched, strided matrix products `C = A · op(B) (+ bias)` with B either `[N, K]` (torch's
+//! Linear weight layout, and `Q · Kᵀ`) or `[K, N]`; B may be stored f32, f16 or bf16.
+//! [`linear`] is the `x · Wᵀ + b` layer on top of it.
+
+use super::{check_extent, check_f32, check_u32, words};
+use crate::error::{Error, Result};
+use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
+
+/// `shaders/matmul.wgsl`.
+pub const SOURCE: &str = include_str!("../../shaders/matmul.wgsl");
+
+const SPEC: KernelSpec = KernelSpec {
+    family: "matmul",
+    source: SOURCE,
+    entry: "matmul",
+    bindings: &[
+        Access::Uniform,
+        Access::ReadWrite,
+        Access::Read,
+        Access::Read,
+        Access::Read,
+    ],
+};
+
+/// Output tile of one workgroup (8×8 threads × 4×4 each).
+const TILE: usize = 32;
+
+/// Where one operand's elements are: `off + z_outer·batch_outer + z_inner·batch_inner +
+/// row·row_stride + col` (all in elements).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Strides {
+    pub off: usize,
+    pub row_stride: usize,
+    pub batch_outer: usize,
+    pub batch_inner: usize,
+}
+
+impl Strides {
+    /// A contiguous stack of `[rows, cols]` matrices.
+    pub fn contiguous(rows: usize, cols: usize) -> Strides {
+        Strides {
+            off: 0,
+            row_stride: cols,
+            batch_outer: rows * cols,
+            batch_inner: 0,
+        }
+    }
+    fn last_index(&self, outer: usize, inner: usize, rows: usize, cols: usize) -> usize {
+        self.off
+            + (outer - 1) * self.batch_outer
+            + (inner - 1) * self.batch_inner
+            + (rows - 1) * self.row_stride
+            + cols
+            - 1
+    }
+}
+
+/// Layout of the B operand.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BLayout {
+    /// B(n, k) at row n, column k: torch Linear weights `[out, in]`, keys for `Q · Kᵀ`.
+    NK,
+    /// B(k, n) at row k, column n: values for `P · V`.
+    KN,
+}
+
+/// A batched product: `batch_outer · batch_inner` products of `[m, k] · op(B) → [m, n]`.
+#[derive(Clone, Copy, Debug)]
+pub struct MatmulDesc {
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
+    pub batch_outer: usize,
+    pub batch_inner: usize,
+    pub b_layout: BLayout,
+    pub a: Strides,
+    pub b: Strides,
+    pub c: Strides,
+    /// Element offset of the bias in its tensor (when a bias is given).
+    pub bias_off: usize,
+}
+
+/// Records `C = A · op(B) + bias` as described by `desc`. A, bias and C are f32; B may be
+/// f32, f16 or bf16. Every index the product touches is checked against the tensors.
+pub fn matmul(
+    plan: &mut PlanBuilder,
+    desc: &MatmulDesc,
+    a: Value,
+    b: Value,
+    bias: Option<Value>,
+    c: Value,
+) -> Result<()> {
+    let d = desc;
+    if d.m == 0 || d.n == 0 || d.batch_outer == 0 || d.batch_inner == 0 {
+        return Ok(());
+    }
+    check_f32(plan, a, "matmul A")?;
+    check_f32(plan, c, "matmul output")?;
+    let (o, i) = (d.batch_outer, d.batch_inner);
+    if d.k > 0 {
+        check_extent(plan, a, "matmul A", d.a.last_index(o, i, d.m, d.k))?;
+        let (br, bc) = match d.b_layout {
+            BLayout::NK => (d.n, d.k),
+            BLayout::KN => (d.k, d.n),
+        };
+        check_extent(plan, b, "matmul B", d.b.last_index(o, i, br, bc))?;
+    }
+    check_extent(plan, c, "matmul output", d.c.last_index(o, i, d.m, d.n))?;
+    if let Some(bv) = bias {
+        check_f32(plan, bv, "bias")?;
+        check_extent(plan, bv, "bias", d.bias_off + d.n - 1)?;
+    }
+    let batches = o * i;
+    if batches > plan.gpu().limits().max_compute_workgroups_per_dimension as usize {
+        return Err(Error::Invalid(format!(
+            "matmul batch of {batches} exceeds the adapter's workgroup limit"
+        )));
+    }
+    let flags = bias.is_some() as u32 | if d.b_layout == BLayout::KN { 2 } else { 0 };
+    let u = |what: &str, v: usize| check_u32(what, v);
+    let p = words(&[
+        u("m", d.m)?,
+        u("n", d.n)?,
+        u("k", d.k)?,
+        flags,
+        u("a offset", d.a.off)?,
+        u("a row stride", d.a.row_stride)?,
+        u("a batch stride", d.a.batch_outer)?,
+        u("a inner stride", d.a.batch_inner)?,
+        u("b offset", d.b.off)?,
+        u("b row stride", d.b.row_stride)?,
+        u("b batch stride", d.b.batch_outer)?,
+        u("b inner stride", d.b.batch_inner)?,
+        u("c offset", d.c.off)?,
+        u("c row stride", d.c.row_stride)?,
+        u("c batch stride", d.c.batch_outer)?,
+        u("c inner stride", d.c.batch_inner)?,
+        u("inner batch", i)?,
+        u("bias offset", d.bias_off)?,
+        0,
+        0,
+    ]);
+    let dtype = plan.dtype(b).shader_code() as f64;
+    let bias_v = bias.unwrap_or(a);
+    let wg = [
+        u("n tiles", d.n.div_ceil(TILE))?,
+        u("m tiles", d.m.div_ceil(TILE))?,
+        batches as u32,
+    ];
+    plan.dispatch(&SPEC, &[("W_DTYPE", dtype)], &p, &[c, a, b, bias_v], wg)
+}
+
+/// Records the torch Linear `out = x · Wᵀ + b` for `x` [..., K], `w` [N, K], `b` [N],
+/// `out` [..., N]. `w` may be stored f32, f16 or bf16.
+pub fn linear(
+    plan: &mut PlanBuilder,
+    x: Value,
+    w: Value,
+    b: Option<Value>,
+    out: Value,
+) -> Result<()> {
+    let ws = plan.shape(w).to_vec();
+    if ws.len() != 2 {
+        return Err(Error::shape(
+            format!("Linear weight `{}`", plan.name(w)),
+            "[out, in]",
+            format!("{ws:?}"),
+        ));
+    }
+    let (n, k) = (ws[0], ws[1]);
+    let xs = plan.shape(x).to_vec();
+    if xs.last() != Some(&k) {
+        return Err(Error::shape(
+            format!(
+                "Linear input `{}` (weight `{}`)",
+                plan.name(x),
+                plan.name(w)
+            ),
+            format!("[..., {k}]"),
+            format!("{xs:?}"),
+        ));
+    }
+    let m: usize = xs[..xs.len() - 1].iter().product();
+    let os = plan.shape(out).to_vec();
+    if os.last() != Some(&n) || os.iter().product::<usize>() != m * n {
+        return Err(Error::shape(
+            format!("Linear output `{}`", plan.name(out)),
+            format!("[..., {n}] with {m} rows"),
+            format!("{os:?}"),
+        ));
+    }
+    if let Some(bv) = b {
+        super::check_numel(plan, bv, "Linear bias", n)?;
+    }
+    let desc = MatmulDesc {
+        m,
+        n,
+        k,
+        batch_outer: 1,
+        batch_inner: 1,
+        b_layout: BLayout::NK,
+        a: Strides {
+            off: 0,
+            row_stride: k,
+            batch_outer: 0,
+            batch_inner: 0,
+        },
+        b: Strides {
+            off: 0,
+            row_stride: k,
+            batch_outer: 0,
+            batch_inner: 0,
+        },
+        c: Strides {
+            off: 0,
+            row_stride: n,
+            batch_outer: 0,
+            batch_inner: 0,
+        },
+        bias_off: 0,
+    };
+    matmul(plan, &desc, x, w, b, out)
+}
+
+/// CPU twins (f64 accumulation). B is given as f32 values (decode halves first).
+pub mod cpu {
+    use super::{BLayout, MatmulDesc};
+
+    /// Writes every element of C that `desc` addresses; other elements of `c` are untouched.
+    pub fn matmul(desc: &MatmulDesc, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut [f32]) {
+        let d = desc;
+        for zo in 0..d.batch_outer {
+            for zi in 0..d.batch_inner {
+                let ab = d.a.off + zo * d.a.batch_outer + zi * d.a.batch_inner;
+                let bb = d.b.off + zo * d.b.batch_outer + zi * d.b.batch_inner;
+                let cb = d.c.off + zo * d.c.batch_outer + zi * d.c.batch_inner;
+                for m in 0..d.m {
+                    for n in 0..d.n {
+                        let mut acc = bias.map_or(0.0, |bv| bv[d.bias_off + n] as f64);
+                        for k in 0..d.k {
+                            let bi = match d.b_layout {
+                                BLayout::NK => bb + n * d.b.row_stride + k,
+                                BLayout::KN => bb + k * d.b.row_stride + n,
+                            };
+                            acc += a[ab + m * d.a.row_stride + k] as f64 * b[bi] as f64;
+                        }
+                        c[cb + m * d.c.row_stride + n] = acc as f32;
+                    }
+                }
+            }
+        }
+    }
+
+    /// `x · Wᵀ + b` for `x` [M, K], `w` [N, K].
+    pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, k: usize) -> Vec<f32> {
+        let n = w.len() / k;
+        let m = x.len() / k;
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let mut acc = b.map_or(0.0, |bv| bv[j] as f64);
+                for t in 0..k {
+                    acc += x[i * k + t] as f64 * w[j * k + t] as f64;
+                }
+                out[i * n + j] = acc as f32;
+            }
+        }
+        out
+    }
+}

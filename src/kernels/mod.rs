@@ -1,0 +1,104 @@
+//! Kernel families: one file per `shaders/<family>.wgsl`, each with shape validation, dispatch
+//! sizes, and `pub mod cpu` — the CPU twin that defines what the kernel must compute (plain
+//! loops, f64 accumulation).
+//!
+//! Binding convention of every family: binding 0 is the parameter block, binding 1 the output,
+//! bindings 2.. the inputs. Every launch function checks that each index it will touch lies
+//! inside the tensor it is bound to, so a wrong shape is an [`Error`], never a silent clamp.
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid_1d, PlanBuilder, Value};
+
+pub mod activation;
+pub mod attention;
+pub mod elementwise;
+pub mod layernorm;
+pub mod layout;
+pub mod matmul;
+pub mod patch_embed;
+pub mod resize;
+pub mod softmax;
+
+/// Every shader family, `(name, source)`, for validation without a device.
+pub const SHADERS: &[(&str, &str)] = &[
+    ("activation", activation::SOURCE),
+    ("attention", attention::SOURCE),
+    ("elementwise", elementwise::SOURCE),
+    ("layernorm", layernorm::SOURCE),
+    ("layout", layout::SOURCE),
+    ("matmul", matmul::SOURCE),
+    ("patch_embed", patch_embed::SOURCE),
+    ("resize", resize::SOURCE),
+    ("softmax", softmax::SOURCE),
+];
+
+/// Packs a parameter block of 32-bit words.
+pub(crate) fn words(w: &[u32]) -> Vec<u8> {
+    bytemuck::cast_slice(w).to_vec()
+}
+
+/// Number of elements of a plan value.
+pub(crate) fn numel(plan: &PlanBuilder, v: Value) -> usize {
+    plan.shape(v).iter().product()
+}
+
+/// Checks that `last_index` (the largest element index a kernel will touch) is inside `v`.
+pub(crate) fn check_extent(
+    plan: &PlanBuilder,
+    v: Value,
+    role: &str,
+    last_index: usize,
+) -> Result<()> {
+    let n = numel(plan, v);
+    if last_index >= n {
+        return Err(Error::shape(
+            format!("{role} `{}`", plan.name(v)),
+            format!("at least {} elements", last_index + 1),
+            format!("{:?} ({n} elements)", plan.shape(v)),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks that `v` has exactly `n` elements.
+pub(crate) fn check_numel(plan: &PlanBuilder, v: Value, role: &str, n: usize) -> Result<()> {
+    let got = numel(plan, v);
+    if got != n {
+        return Err(Error::shape(
+            format!("{role} `{}`", plan.name(v)),
+            format!("{n} elements"),
+            format!("{:?} ({got} elements)", plan.shape(v)),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks that a value is stored as f32 (activations and most inputs must be).
+pub(crate) fn check_f32(plan: &PlanBuilder, v: Value, role: &str) -> Result<()> {
+    if plan.dtype(v) != crate::gpu::DType::F32 {
+        return Err(Error::Invalid(format!(
+            "{role} `{}` must be stored as f32, it is {:?}",
+            plan.name(v),
+            plan.dtype(v)
+        )));
+    }
+    Ok(())
+}
+
+/// Index arithmetic must fit the shaders' u32.
+pub(crate) fn check_u32(what: &str, n: usize) -> Result<u32> {
+    u32::try_from(n).map_err(|_| {
+        Error::Invalid(format!(
+            "{what} = {n} exceeds the 32-bit index range of the kernels"
+        ))
+    })
+}
+
+/// Workgroups for `threads` invocations at `wg` per workgroup, folded to respect the limit.
+pub(crate) fn grid(plan: &PlanBuilder, threads: usize, wg: usize) -> Result<[u32; 3]> {
+    let n = check_u32("workgroup count", threads.div_ceil(wg))?;
+    Ok(grid_1d(
+        n,
+        plan.gpu().limits().max_compute_workgroups_per_dimension,
+    ))
+}

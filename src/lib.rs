@@ -1,0 +1,13 @@
+//! hopgpu — 3D hand–object pose estimation (HOPformer inference, EC-fit) on wgpu, with
+//! hand-written WGSL kernels, each validated against a plain-Rust CPU twin.
+//!
+//! Layers (arrows point down only): `nn` → `kernels` → `gpu`. See `DESIGN.md` in the shared
+//! project folder for the map of the house.
+
+pub mod error;
+pub mod gpu;
+pub mod kernels;
+pub mod nn;
+
+pub use error::{Error, Result};
+pub use gpu::{DType, Gpu, Plan, PlanBuilder, Tensor};
