@@ -52,8 +52,13 @@ impl Gpu {
 
     /// Like [`Gpu::new`], choosing the first adapter whose name contains `name` (case-insensitive).
     pub fn with_adapter_name(name: Option<&str>) -> Result<Gpu> {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        // Compute needs Vulkan, Metal or DX12; without WGPU_BACKEND, skip probing GL (which
+        // only adds noise from EGL/Wayland on headless machines).
+        if std::env::var_os("WGPU_BACKEND").is_none() {
+            desc.backends = wgpu::Backends::PRIMARY;
+        }
+        let instance = wgpu::Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         let adapter = match name {
             Some(want) => {
