@@ -47,26 +47,13 @@ fn decoder_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
     loader.finish("")?;
     let t_in = g.upload("tgt", &ts, &tgt)?;
     let m_in = g.upload("memory", &ms, &mem)?;
-    let out = g.upload("output", &ts, &vec![f32::NAN; tgt.len()])?;
     let mut plan = PlanBuilder::new(g);
-    let (tv, mv, ov) = (
-        plan.external(&t_in),
-        plan.external(&m_in),
-        plan.external(&out),
-    );
+    let (tv, mv) = (plan.external(&t_in), plan.external(&m_in));
     let y = decoder.forward(&mut plan, tv, mv)?;
-    hopgpu::kernels::layout::copy2d(
-        &mut plan,
-        1,
-        1,
-        tgt.len(),
-        y,
-        Default::default(),
-        ov,
-        Default::default(),
-    )?;
-    plan.build()?.run(g)?;
-    let gpu_out = g.download(&out)?;
+    plan.keep(y);
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let gpu_out = g.download(plan.output(y).expect("kept output"))?;
     let cpu_out = hopgpu::nn::decoder::cpu::forward(
         store, "weights.", &config, &tgt, &mem, ts[0], ts[1], ms[1],
     )?;

@@ -1,5 +1,5 @@
 use crate::common::*;
-use hopgpu::kernels::layout::{self, cpu, Block};
+use hopgpu::kernels::layout::{self, cpu, Block, CopyDesc};
 
 #[test]
 fn copy2d_places_a_block_and_leaves_the_rest() {
@@ -26,10 +26,31 @@ fn copy2d_places_a_block_and_leaves_the_rest() {
         let out = poisoned("out", &[n_out]);
         let got = run_one(&out, |p, o| {
             let sv = p.external(&ts);
-            layout::copy2d(p, batch, rows, cols, sv, from, o, to)
+            layout::copy2d(
+                p,
+                &CopyDesc {
+                    batch,
+                    rows,
+                    cols,
+                    from,
+                    to,
+                },
+                sv,
+                o,
+            )
         });
         let mut want = vec![f32::NAN; n_out];
-        cpu::copy2d(batch, rows, cols, &src, from, &mut want, to);
+        cpu::copy2d(
+            &CopyDesc {
+                batch,
+                rows,
+                cols,
+                from,
+                to,
+            },
+            &src,
+            &mut want,
+        );
         for (i, (g, w)) in got.iter().zip(&want).enumerate() {
             assert!(
                 g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan()),

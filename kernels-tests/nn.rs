@@ -81,24 +81,14 @@ fn one_decoder_layer_forward_is_one_submit() {
         gpu.upload("tgt", &[1, t, d], &tgt).unwrap(),
         gpu.upload("mem", &[1, s, d], &mem).unwrap(),
     );
-    let out = gpu
-        .upload("out", &[1, t, d], &vec![f32::NAN; t * d])
-        .unwrap();
     let mut plan = PlanBuilder::new(&gpu);
-    let (tv, mv, ov) = (plan.external(&tt), plan.external(&tm), plan.external(&out));
+    let (tv, mv) = (plan.external(&tt), plan.external(&tm));
     let y = dec.forward(&mut plan, tv, mv).unwrap();
-    hopgpu::kernels::layout::copy2d(
-        &mut plan,
-        1,
-        1,
-        t * d,
-        y,
-        Default::default(),
-        ov,
-        Default::default(),
-    )
-    .unwrap();
+    plan.keep(y);
     let plan = plan.build().unwrap();
+    // Poison the result buffer: every element must be written by the run.
+    gpu.write(plan.output(y).unwrap(), &vec![f32::NAN; t * d])
+        .unwrap();
     let before = gpu.submit_count();
     plan.run(&gpu).unwrap();
     assert_eq!(
@@ -111,7 +101,7 @@ fn one_decoder_layer_forward_is_one_submit() {
         plan.dispatch_count(),
         plan.peak_bytes()
     );
-    let got = gpu.download(&out).unwrap();
+    let got = gpu.download(plan.output(y).unwrap()).unwrap();
     let want =
         hopgpu::nn::decoder::cpu::forward(&store, "", &config(d, 1), &tgt, &mem, 1, t, s).unwrap();
     assert_close("decoder layer vs twin", &got, &want, 1e-4);

@@ -15,7 +15,7 @@ fn twin_is_identity_at_the_same_size_keeps_constants_and_has_keys_weights() {
     assert_close(
         "constant",
         &cpu::bicubic(&ResizeDesc::to_size(7, 4, 3, 9, 1), &ones),
-        &vec![2.5; 27],
+        &[2.5; 27],
         1e-7,
     );
     // 4 → 2 samples at source 0.5 and 2.5, fraction t = 0.5. Keys' cubic with a = −0.75 gives

@@ -45,6 +45,7 @@ pub struct PlanBuilder<'g> {
     steps: Vec<StepDef>,
     uniform: Vec<u8>,
     profile: bool,
+    kept: Vec<Value>,
 }
 
 /// A compiled plan: run it as often as you like; inputs are rewritten with [`Gpu::write`].
@@ -55,6 +56,7 @@ pub struct Plan {
     _uniform: Option<wgpu::Buffer>,
     _slots: Vec<wgpu::Buffer>,
     peak_bytes: u64,
+    outputs: std::collections::HashMap<Value, Tensor>,
     profiler: Option<Profiler>,
     last_profile: Mutex<Option<Profile>>,
 }
@@ -68,6 +70,7 @@ impl<'g> PlanBuilder<'g> {
             steps: Vec::new(),
             uniform: Vec::new(),
             profile: super::profile::requested(),
+            kept: Vec::new(),
         }
     }
 
@@ -100,6 +103,14 @@ impl<'g> PlanBuilder<'g> {
             bytes,
         });
         Ok(Value(self.values.len() - 1))
+    }
+
+    /// Marks an intermediate as a result of the plan: it gets a buffer of its own that later
+    /// steps never reuse, readable after a run through [`Plan::output`].
+    pub fn keep(&mut self, v: Value) {
+        if !self.kept.contains(&v) {
+            self.kept.push(v);
+        }
     }
 
     /// The shape of a value.
@@ -204,15 +215,29 @@ impl<'g> PlanBuilder<'g> {
         let mut slot_size: Vec<u64> = Vec::new();
         let mut slot_free: Vec<bool> = Vec::new();
         let mut slot_of = vec![usize::MAX; self.values.len()];
+        let mut outputs = std::collections::HashMap::new();
+        for &v in &self.kept {
+            if let ValueDef::Temp { name, shape, .. } = &self.values[v.0] {
+                outputs.insert(v, gpu.zeros(name, shape)?);
+            }
+        }
         for i in 0..self.steps.len() {
-            for v in &self.steps[i].values {
+            for v in self.steps[i]
+                .values
+                .iter()
+                .filter(|v| !outputs.contains_key(v))
+            {
                 if let ValueDef::Temp { bytes, .. } = &self.values[v.0] {
                     if first[v.0] == i && slot_of[v.0] == usize::MAX {
                         slot_of[v.0] = take_slot(&mut slot_size, &mut slot_free, *bytes);
                     }
                 }
             }
-            for v in &self.steps[i].values {
+            for v in self.steps[i]
+                .values
+                .iter()
+                .filter(|v| !outputs.contains_key(v))
+            {
                 if matches!(self.values[v.0], ValueDef::Temp { .. }) && last[v.0] == i {
                     slot_free[slot_of[v.0]] = true;
                 }
@@ -255,6 +280,9 @@ impl<'g> PlanBuilder<'g> {
                         let v = vi.next().expect("binding count checked at dispatch");
                         match &self.values[v.0] {
                             ValueDef::External(t) => t.buffer.as_entire_binding(),
+                            ValueDef::Temp { .. } if outputs.contains_key(v) => {
+                                outputs[v].buffer.as_entire_binding()
+                            }
                             ValueDef::Temp { bytes, .. } => {
                                 wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                                     buffer: &slots[slot_of[v.0]],
@@ -280,7 +308,9 @@ impl<'g> PlanBuilder<'g> {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Device(format!("building the plan: {e}")));
         }
-        let peak_bytes = slot_size.iter().sum::<u64>() + self.uniform.len() as u64;
+        let peak_bytes = slot_size.iter().sum::<u64>()
+            + outputs.values().map(Tensor::bytes).sum::<u64>()
+            + self.uniform.len() as u64;
         let profiler = if self.profile && gpu.has_timestamps() {
             Some(Profiler::new(gpu, steps.len())?)
         } else {
@@ -291,6 +321,7 @@ impl<'g> PlanBuilder<'g> {
             _uniform: uniform,
             _slots: slots,
             peak_bytes,
+            outputs,
             profiler,
             last_profile: Mutex::new(None),
         })
@@ -325,6 +356,11 @@ impl Plan {
     /// Bytes of device memory the plan owns (intermediate buffers after reuse, and parameters).
     pub fn peak_bytes(&self) -> u64 {
         self.peak_bytes
+    }
+
+    /// The tensor holding a value marked with [`PlanBuilder::keep`] (or `None`).
+    pub fn output(&self, v: Value) -> Option<&Tensor> {
+        self.outputs.get(&v)
     }
 
     /// Number of dispatches one run records.

@@ -86,11 +86,11 @@ impl Gpu {
     /// Fails with [`Error::TooLarge`] when one binding of `bytes` exceeds the adapter's limits.
     pub fn check_binding_size(&self, name: &str, bytes: u64) -> Result<()> {
         let l = self.limits();
-        if bytes > l.max_storage_buffer_binding_size as u64 {
+        if bytes > l.max_storage_buffer_binding_size {
             return Err(Error::TooLarge {
                 tensor: name.to_string(),
                 bytes,
-                limit: l.max_storage_buffer_binding_size as u64,
+                limit: l.max_storage_buffer_binding_size,
                 limit_name: "max_storage_buffer_binding_size",
             });
         }

@@ -30,17 +30,37 @@ pub struct Block {
     pub row_stride: usize,
 }
 
-/// Copies a `batch × rows × cols` block from `src` to `out` (elements outside it untouched).
-pub fn copy2d(
-    plan: &mut PlanBuilder,
-    batch: usize,
-    rows: usize,
-    cols: usize,
-    src: Value,
-    from: Block,
-    out: Value,
-    to: Block,
-) -> Result<()> {
+/// A `batch × rows × cols` block copy between two strided layouts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CopyDesc {
+    pub batch: usize,
+    pub rows: usize,
+    pub cols: usize,
+    pub from: Block,
+    pub to: Block,
+}
+
+impl CopyDesc {
+    /// A flat copy of `n` contiguous elements.
+    pub fn flat(n: usize) -> CopyDesc {
+        CopyDesc {
+            batch: 1,
+            rows: 1,
+            cols: n,
+            ..Default::default()
+        }
+    }
+}
+
+/// Copies the block `d` from `src` to `out` (elements outside it untouched).
+pub fn copy2d(plan: &mut PlanBuilder, d: &CopyDesc, src: Value, out: Value) -> Result<()> {
+    let CopyDesc {
+        batch,
+        rows,
+        cols,
+        from,
+        to,
+    } = *d;
     if batch == 0 || rows == 0 || cols == 0 {
         return Ok(());
     }
@@ -126,18 +146,17 @@ pub fn transpose(
 
 /// CPU twins.
 pub mod cpu {
-    use super::Block;
+    use super::CopyDesc;
 
-    /// Copies the block into `out`.
-    pub fn copy2d(
-        batch: usize,
-        rows: usize,
-        cols: usize,
-        src: &[f32],
-        from: Block,
-        out: &mut [f32],
-        to: Block,
-    ) {
+    /// Copies the block `d` from `src` into `out`.
+    pub fn copy2d(d: &CopyDesc, src: &[f32], out: &mut [f32]) {
+        let CopyDesc {
+            batch,
+            rows,
+            cols,
+            from,
+            to,
+        } = *d;
         for z in 0..batch {
             for r in 0..rows {
                 for c in 0..cols {

@@ -134,6 +134,7 @@ pub mod cpu {
         out
     }
 
+    #[allow(clippy::too_many_arguments)]
     /// Direct convolution with stride = kernel = `p` (not via im2col, so it checks it):
     /// `weight` [d, c, p, p] → [b, gh·gw, d].
     pub fn patch_embed(

@@ -256,6 +256,7 @@ pub mod cpu {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     /// `tgt` [b, t, D], `memory` [b, s, D] → [b, t, D], weights named `{prefix}layers.N.…`.
     pub fn forward(
         w: &WeightStore,
