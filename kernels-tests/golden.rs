@@ -22,6 +22,8 @@ type Outcome = Option<Result<Vec<(String, f64)>, String>>;
 fn run_case(kind: &str, store: &WeightStore) -> Outcome {
     match kind {
         "torch_transformer_decoder" => Some(decoder_case(store).map_err(|e| e.to_string())),
+        "mano" => Some(mano_case(store).map_err(|e| e.to_string())),
+        "pytorch3d_rotations" => Some(rotations_case(store).map_err(|e| e.to_string())),
         _ => None,
     }
 }
@@ -60,6 +62,132 @@ fn decoder_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
     Ok(vec![
         ("gpu".into(), rel_err(&gpu_out, &expected)),
         ("cpu".into(), rel_err(&cpu_out, &expected)),
+    ])
+}
+
+#[derive(serde::Deserialize)]
+struct ManoCaseConfig {
+    flat_hand_mean: bool,
+    use_pca: bool,
+    num_pca_comps: usize,
+    is_rhand: bool,
+}
+
+fn mano_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::hand::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoModel, Side};
+    let c: ManoCaseConfig = serde_json::from_str(store.metadata("config").unwrap_or("{}"))
+        .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
+    let side = if c.is_rhand { Side::Right } else { Side::Left };
+    let model = ManoModel::from_store(store, "weights.", side)?;
+    let pose = if c.use_pca {
+        HandPose::Pca(c.num_pca_comps)
+    } else {
+        HandPose::AxisAngle
+    };
+    let (betas, bs) = input(store, "betas")?;
+    let (go, gs) = input(store, "global_orient")?;
+    let (hp, hs) = input(store, "hand_pose")?;
+    let (tr, trs) = input(store, "transl")?;
+    let batch = bs[0];
+    let g = gpu();
+    let layer = ManoLayer::new(g, &model)?;
+    let tensors = [
+        g.upload("betas", &bs, &betas)?,
+        g.upload("global_orient", &gs, &go)?,
+        g.upload("hand_pose", &hs, &hp)?,
+        g.upload("transl", &trs, &tr)?,
+    ];
+    let mut plan = PlanBuilder::new(g);
+    let v: Vec<_> = tensors.iter().map(|t| plan.external(t)).collect();
+    let inputs = ManoInputs {
+        betas: v[0],
+        global_orient: v[1],
+        hand_pose: v[2],
+        transl: v[3],
+    };
+    let out = layer.forward(&mut plan, pose, c.flat_hand_mean, batch, &inputs)?;
+    plan.keep(out.vertices);
+    plan.keep(out.joints);
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let verts = g.download(plan.output(out.vertices).expect("kept"))?;
+    let joints = g.download(plan.output(out.joints).expect("kept"))?;
+    let (mut cv, mut cj) = (Vec::new(), Vec::new());
+    let (ng, nh) = (gs[1], hs[1]);
+    for b in 0..batch {
+        let h = forward_cpu(
+            &model,
+            pose,
+            c.flat_hand_mean,
+            &betas[b * 10..b * 10 + 10],
+            &go[b * ng..b * ng + ng],
+            &hp[b * nh..b * nh + nh],
+            [tr[b * 3], tr[b * 3 + 1], tr[b * 3 + 2]],
+        );
+        cv.extend(h.vertices.iter().map(|&x| x as f32));
+        cj.extend(h.joints.iter().map(|&x| x as f32));
+    }
+    let ev = store.f32("expected.vertices", None)?;
+    let ej = store.f32("expected.joints", None)?;
+    Ok(vec![
+        ("gpu vertices".into(), rel_err(&verts, &ev)),
+        ("gpu joints".into(), rel_err(&joints, &ej)),
+        ("cpu vertices".into(), rel_err(&cv, &ev)),
+        ("cpu joints".into(), rel_err(&cj, &ej)),
+    ])
+}
+
+fn rotations_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::kernels::rotations::{self, cpu};
+    let (d6, ds) = input(store, "d6")?;
+    let (aa, as_) = input(store, "axis_angle")?;
+    let n = ds[0];
+    let g = gpu();
+    let (t6, ta) = (
+        g.upload("d6", &ds, &d6)?,
+        g.upload("axis_angle", &as_, &aa)?,
+    );
+    let mut plan = PlanBuilder::new(g);
+    let (v6, va) = (plan.external(&t6), plan.external(&ta));
+    let (m6, ma, r6) = (
+        plan.temp("rot6d_matrix", &[n, 3, 3])?,
+        plan.temp("axis_angle_matrix", &[n, 3, 3])?,
+        plan.temp("matrix_6d", &[n, 6])?,
+    );
+    rotations::rot6d_to_matrix(&mut plan, v6, m6)?;
+    rotations::axis_angle_to_matrix(&mut plan, va, ma)?;
+    rotations::matrix_to_rot6d(&mut plan, ma, r6)?;
+    for v in [m6, ma, r6] {
+        plan.keep(v);
+    }
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let get = |v| g.download(plan.output(v).expect("kept"));
+    let (gm6, gma, gr6) = (get(m6)?, get(ma)?, get(r6)?);
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let (d6f, aaf) = (f(&d6), f(&aa));
+    let cm6: Vec<f32> = (0..n)
+        .flat_map(|i| cpu::rot6d_to_matrix(d6f[i * 6..i * 6 + 6].try_into().unwrap()))
+        .map(|x| x as f32)
+        .collect();
+    let cma: Vec<[f64; 9]> = (0..n)
+        .map(|i| cpu::axis_angle_to_matrix(aaf[i * 3..i * 3 + 3].try_into().unwrap()))
+        .collect();
+    let cr6: Vec<f32> = cma
+        .iter()
+        .flat_map(|m| cpu::matrix_to_rot6d(*m))
+        .map(|x| x as f32)
+        .collect();
+    let cma: Vec<f32> = cma.iter().flatten().map(|&x| x as f32).collect();
+    let e = |k: &str| store.f32(&format!("expected.{k}"), None);
+    let (em6, ema, er6) = (e("rot6d_matrix")?, e("axis_angle_matrix")?, e("matrix_6d")?);
+    Ok(vec![
+        ("gpu rot6d".into(), rel_err(&gm6, &em6)),
+        ("gpu axis-angle".into(), rel_err(&gma, &ema)),
+        ("gpu matrix→6d".into(), rel_err(&gr6, &er6)),
+        ("cpu rot6d".into(), rel_err(&cm6, &em6)),
+        ("cpu axis-angle".into(), rel_err(&cma, &ema)),
+        ("cpu matrix→6d".into(), rel_err(&cr6, &er6)),
     ])
 }
 

@@ -6,6 +6,7 @@
 
 pub mod error;
 pub mod gpu;
+pub mod hand;
 pub mod kernels;
 pub mod nn;
 

@@ -16,6 +16,9 @@ pub enum Access {
     Read,
     /// `var<storage, read_write>`.
     ReadWrite,
+    /// A binding number this entry point does not use (left out of its layout), so that one
+    /// shader file can number its globals once for all its entry points.
+    Unused,
 }
 
 /// One entry point of one shader family, with its binding layout.
@@ -77,6 +80,7 @@ impl Gpu {
             .bindings
             .iter()
             .enumerate()
+            .filter(|(_, a)| **a != Access::Unused)
             .map(|(i, a)| wgpu::BindGroupLayoutEntry {
                 binding: i as u32,
                 visibility: wgpu::ShaderStages::COMPUTE,
@@ -84,7 +88,9 @@ impl Gpu {
                     ty: match a {
                         Access::Uniform => wgpu::BufferBindingType::Uniform,
                         Access::Read => wgpu::BufferBindingType::Storage { read_only: true },
-                        Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                        Access::ReadWrite | Access::Unused => {
+                            wgpu::BufferBindingType::Storage { read_only: false }
+                        }
                     },
                     has_dynamic_offset: false,
                     min_binding_size: None,

@@ -155,7 +155,7 @@ impl<'g> PlanBuilder<'g> {
         let storage = spec
             .bindings
             .iter()
-            .filter(|a| **a != Access::Uniform)
+            .filter(|a| matches!(a, Access::Read | Access::ReadWrite))
             .count();
         if storage != values.len() {
             return Err(Error::Invalid(format!(
@@ -268,6 +268,7 @@ impl<'g> PlanBuilder<'g> {
             let mut vi = s.values.iter();
             for (b, access) in s.bindings.iter().enumerate() {
                 let resource = match access {
+                    Access::Unused => continue,
                     Access::Uniform => {
                         let (offset, size) = s.params.expect("uniform params recorded");
                         wgpu::BindingResource::Buffer(wgpu::BufferBinding {

@@ -14,9 +14,11 @@ pub mod attention;
 pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
+pub mod mano;
 pub mod matmul;
 pub mod patch_embed;
 pub mod resize;
+pub mod rotations;
 pub mod softmax;
 
 /// Every shader family, `(name, source)`, for validation without a device.
@@ -26,9 +28,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
     ("layout", layout::SOURCE),
+    ("mano", mano::SOURCE),
     ("matmul", matmul::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("resize", resize::SOURCE),
+    ("rotations", rotations::SOURCE),
     ("softmax", softmax::SOURCE),
 ];
 
