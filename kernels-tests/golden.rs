@@ -24,6 +24,7 @@ fn run_case(kind: &str, store: &WeightStore) -> Outcome {
         "torch_transformer_decoder" => Some(decoder_case(store).map_err(|e| e.to_string())),
         "mano" => Some(mano_case(store).map_err(|e| e.to_string())),
         "pytorch3d_rotations" => Some(rotations_case(store).map_err(|e| e.to_string())),
+        "subdivide" => Some(subdivide_case(store).map_err(|e| e.to_string())),
         _ => None,
     }
 }
@@ -188,6 +189,41 @@ fn rotations_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
         ("cpu rot6d".into(), rel_err(&cm6, &em6)),
         ("cpu axis-angle".into(), rel_err(&cma, &ema)),
         ("cpu matrix→6d".into(), rel_err(&cr6, &er6)),
+    ])
+}
+
+fn subdivide_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::kernels::subdivide::{self, cpu};
+    let (v, vs) = input(store, "vertices")?;
+    let (f, _) = input(store, "faces")?;
+    let faces: Vec<[u32; 3]> = f
+        .chunks_exact(3)
+        .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
+        .collect();
+    let (new_faces, edges) = cpu::subdivide(vs[0], &faces);
+    let cpu_verts = cpu::midpoints(&v, &edges);
+    let g = gpu();
+    let (tb, te) = (
+        g.upload("base", &vs, &v)?,
+        g.upload("edges", &[edges.len(), 2], &subdivide::edge_words(&edges))?,
+    );
+    let mut plan = PlanBuilder::new(g);
+    let (bv, ev) = (plan.external(&tb), plan.external(&te));
+    let out = plan.temp("dense", &[vs[0] + edges.len(), 3])?;
+    subdivide::midpoints(&mut plan, 1, vs[0], ev, bv, out)?;
+    plan.keep(out);
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let gpu_verts = g.download(plan.output(out).expect("kept"))?;
+    let ev = store.f32("expected.vertices", None)?;
+    let ef = store.f32("expected.faces", None)?;
+    let got_f: Vec<f32> = new_faces.iter().flatten().map(|&i| i as f32).collect();
+    // Faces are integers: any difference is a failure, so report it as an infinite error.
+    let face_err = if got_f == ef { 0.0 } else { f64::INFINITY };
+    Ok(vec![
+        ("gpu vertices".into(), rel_err(&gpu_verts, &ev)),
+        ("cpu vertices".into(), rel_err(&cpu_verts, &ev)),
+        ("faces (exact)".into(), face_err),
     ])
 }
 

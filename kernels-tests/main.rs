@@ -18,3 +18,4 @@ mod resize;
 mod rotations;
 mod shaders;
 mod softmax;
+mod subdivide;

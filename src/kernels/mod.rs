@@ -20,6 +20,7 @@ pub mod patch_embed;
 pub mod resize;
 pub mod rotations;
 pub mod softmax;
+pub mod subdivide;
 
 /// Every shader family, `(name, source)`, for validation without a device.
 pub const SHADERS: &[(&str, &str)] = &[
@@ -34,6 +35,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("resize", resize::SOURCE),
     ("rotations", rotations::SOURCE),
     ("softmax", softmax::SOURCE),
+    ("subdivide", subdivide::SOURCE),
 ];
 
 /// Packs a parameter block of 32-bit words.
