@@ -9,7 +9,8 @@ use std::time::Instant;
 
 use hopgpu::gpu::{f32_to_bf16, DType, Gpu, PlanBuilder, Tensor};
 use hopgpu::kernels::attention::{self, AttentionDesc, Rows};
-use hopgpu::kernels::{layernorm, matmul};
+use hopgpu::kernels::layernorm;
+use hopgpu::kernels::linear::{self, LinearVariant};
 
 struct Timing {
     p50: f64,
@@ -57,12 +58,14 @@ fn fill(gpu: &Gpu, name: &str, shape: &[usize]) -> hopgpu::Result<Tensor> {
 fn bench_linear(
     gpu: &Gpu,
     quick: bool,
+    variant: LinearVariant,
     m: usize,
     n: usize,
     k: usize,
     dtype: DType,
 ) -> hopgpu::Result<()> {
-    let label = format!("linear_{m}x{n}x{k}_{}", format!("{dtype:?}").to_lowercase());
+    let dt = format!("{dtype:?}").to_lowercase();
+    let label = format!("linear_{m}x{n}x{k}_{dt}_{variant:?}");
     let bytes = (n * k * dtype.size()) as u64;
     if gpu.check_binding_size("weight", bytes).is_err() {
         println!("{label} skipped (weight exceeds the adapter's binding limit)");
@@ -84,7 +87,7 @@ fn bench_linear(
     let iters = if quick { 3 } else { 10 };
     let t = time_plan(gpu, iters, reps, &|p| {
         let (xv, wv, ov) = (p.external(&x), p.external(&w), p.external(&out));
-        matmul::linear(p, xv, wv, None, ov)
+        linear::linear_with(p, variant, xv, wv, None, ov)
     })?;
     println!(
         "{label} {:.2} GFLOP/s (p50 {:.3} ms, p95 {:.3} ms)",
@@ -104,12 +107,22 @@ fn main() -> hopgpu::Result<()> {
         gpu.adapter_info().backend,
         gpu.adapter_info().driver_info
     );
-    bench_linear(&gpu, quick, 512, 512, 512, DType::F32)?;
-    bench_linear(&gpu, quick, 512, 512, 512, DType::BF16)?;
-    bench_linear(&gpu, quick, 256, 1536, 1536, DType::F32)?;
-    bench_linear(&gpu, quick, 256, 6144, 1536, DType::F32)?;
-    bench_linear(&gpu, quick, 256, 1536, 6144, DType::F32)?;
-    bench_linear(&gpu, quick, 256, 6144, 1536, DType::BF16)?;
+    let chosen = LinearVariant::for_adapter(&gpu);
+    println!("linear_variant_chosen {chosen:?}");
+    let all = [
+        LinearVariant::Subgroup8,
+        LinearVariant::RegisterBlocked,
+        LinearVariant::Tiled,
+    ];
+    for v in all.into_iter().filter(|v| v.supported(&gpu)) {
+        bench_linear(&gpu, quick, v, 512, 512, 512, DType::F32)?;
+        bench_linear(&gpu, quick, v, 512, 512, 512, DType::BF16)?;
+    }
+    // The model's shapes, scaled down to 256 tokens, with the adapter's chosen variant.
+    for (m, n, k) in [(256, 1536, 1536), (256, 6144, 1536), (256, 1536, 6144)] {
+        bench_linear(&gpu, quick, chosen, m, n, k, DType::F32)?;
+        bench_linear(&gpu, quick, chosen, m, n, k, DType::BF16)?;
+    }
 
     // Attention at DINOv2-g's 224 px shape: 257 tokens, 24 heads of 64, from a packed qkv.
     let (t, heads, dh) = (257usize, 24usize, 64usize);

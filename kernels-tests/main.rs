@@ -9,6 +9,7 @@ mod elementwise;
 mod golden;
 mod layernorm;
 mod layout;
+mod linear;
 mod mano;
 mod matmul;
 mod nn;

@@ -1,5 +1,6 @@
 use crate::common::*;
 use hopgpu::gpu::{bf16_to_f32, f16_to_f32, f32_to_bf16, f32_to_f16, DType};
+use hopgpu::kernels::linear::{self, LinearVariant};
 use hopgpu::kernels::matmul::{self, cpu, BLayout, MatmulDesc, Strides};
 
 #[test]
@@ -18,22 +19,22 @@ fn linear_matches_twin_at_awkward_sizes() {
             let out = poisoned("out", &[m, n]);
             let got = run_one(&out, |p, o| {
                 let (xv, wv, bv) = (p.external(&tx), p.external(&tw), p.external(&tb));
-                matmul::linear(p, xv, wv, Some(bv), o)
+                linear::linear_with(p, LinearVariant::Tiled, xv, wv, Some(bv), o)
             });
             assert_close(
                 &format!("linear {m}x{n}x{k}"),
                 &got,
-                &cpu::linear(&x, &w, Some(&b), k),
+                &linear::cpu::linear(&x, &w, Some(&b), k),
                 1e-4,
             );
             let got = run_one(&out, |p, o| {
                 let (xv, wv) = (p.external(&tx), p.external(&tw));
-                matmul::linear(p, xv, wv, None, o)
+                linear::linear_with(p, LinearVariant::Tiled, xv, wv, None, o)
             });
             assert_close(
                 &format!("linear no bias {m}x{n}x{k}"),
                 &got,
-                &cpu::linear(&x, &w, None, k),
+                &linear::cpu::linear(&x, &w, None, k),
                 1e-4,
             );
         }
@@ -73,12 +74,12 @@ fn half_precision_weights_are_unpacked_in_the_shader() {
         let out = poisoned("out", &[m, n]);
         let got = run_one(&out, |p, o| {
             let (xv, wv) = (p.external(&tx), p.external(&tw));
-            matmul::linear(p, xv, wv, None, o)
+            linear::linear_with(p, LinearVariant::Tiled, xv, wv, None, o)
         });
         assert_close(
             &format!("{dtype:?} weights"),
             &got,
-            &cpu::linear(&x, &decoded, None, k),
+            &linear::cpu::linear(&x, &decoded, None, k),
             1e-5,
         );
         assert_eq!(
@@ -192,7 +193,7 @@ fn mismatched_linear_shapes_name_the_tensors() {
     let out = poisoned("out", &[4, 6]);
     let mut plan = hopgpu::PlanBuilder::new(gpu());
     let (x, w, o) = (plan.external(&tx), plan.external(&tw), plan.external(&out));
-    let e = matmul::linear(&mut plan, x, w, None, o)
+    let e = linear::linear(&mut plan, x, w, None, o)
         .unwrap_err()
         .to_string();
     assert!(e.contains("tokens") && e.contains("proj.weight"), "{e}");

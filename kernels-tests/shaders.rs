@@ -7,7 +7,7 @@ use hopgpu::kernels::SHADERS;
 #[test]
 fn every_shader_validates_with_naga() {
     for (family, source) in SHADERS {
-        if let Err(e) = validate_wgsl(family, source) {
+        if let Err(e) = validate_wgsl(family, source, family.ends_with("_subgroup")) {
             panic!("{e}");
         }
     }
@@ -36,8 +36,18 @@ fn every_shader_file_is_registered() {
 }
 
 #[test]
+fn subgroup_families_need_the_capability() {
+    for (family, source) in SHADERS.iter().filter(|(f, _)| f.ends_with("_subgroup")) {
+        assert!(
+            validate_wgsl(family, source, false).is_err(),
+            "{family} validated without subgroups"
+        );
+    }
+}
+
+#[test]
 fn invalid_wgsl_is_an_error_naming_the_family() {
-    let e = validate_wgsl("broken", "fn main( {")
+    let e = validate_wgsl("broken", "fn main( {", false)
         .unwrap_err()
         .to_string();
     assert!(e.contains("broken"), "{e}");

@@ -44,16 +44,19 @@ pub struct CachedPipeline {
 }
 
 /// Parses and validates WGSL with naga, without a device. Used by the shader tests and before
-/// creating a module, so that errors come with naga's full message.
-pub fn validate_wgsl(family: &str, source: &str) -> Result<naga::Module> {
+/// creating a module, so that errors come with naga's full message. `subgroups` allows
+/// subgroup operations (families named `*_subgroup`).
+pub fn validate_wgsl(family: &str, source: &str, subgroups: bool) -> Result<naga::Module> {
     let module = naga::front::wgsl::parse_str(source).map_err(|e| Error::Shader {
         family: family.to_string(),
         message: e.emit_to_string(source),
     })?;
-    let mut validator = naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::default(),
-    );
+    let caps = if subgroups {
+        naga::valid::Capabilities::SUBGROUP
+    } else {
+        naga::valid::Capabilities::default()
+    };
+    let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps);
     validator.validate(&module).map_err(|e| Error::Shader {
         family: family.to_string(),
         message: e.emit_to_string(source),
@@ -157,7 +160,7 @@ impl Gpu {
         if let Some(m) = modules.get(spec.family) {
             return Ok(m.clone());
         }
-        validate_wgsl(spec.family, spec.source)?;
+        validate_wgsl(spec.family, spec.source, self.has_subgroups())?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let m = self
             .device

@@ -219,7 +219,7 @@ impl ManoLayer {
             plan.external(&self.shapedirs),
             plan.external(&self.v_template),
         );
-        matmul::linear(plan, x.betas, sd, Some(vt), v_shaped)?;
+        crate::kernels::linear::linear(plan, x.betas, sd, Some(vt), v_shaped)?;
         // J = J_regressor [16, 778] · v_shaped[b] [778, 3].
         let joints_rest = plan.temp("mano.joints_rest", &[batch, 16, 3])?;
         let jr = plan.external(&self.j_regressor);
@@ -252,7 +252,7 @@ impl ManoLayer {
         k::pose_features(plan, t, batch, rot, feats)?;
         let offsets = plan.temp("mano.pose_offsets", &[batch, NUM_VERTS * 3])?;
         let pd = plan.external(&self.posedirs);
-        matmul::linear(plan, feats, pd, None, offsets)?;
+        crate::kernels::linear::linear(plan, feats, pd, None, offsets)?;
         let v_posed = plan.temp("mano.v_posed", &[batch, NUM_VERTS, 3])?;
         elementwise::add(plan, v_shaped, offsets, v_posed)?;
         let transforms = plan.temp("mano.transforms", &[batch, 16, 12])?;

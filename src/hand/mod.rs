@@ -4,6 +4,7 @@
 pub mod dense;
 pub mod mano;
 pub mod model;
+pub mod rotations;
 
 pub use mano::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoOutputs};
 pub use model::{ManoModel, Side};

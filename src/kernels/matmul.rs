@@ -1,6 +1,6 @@
 //! Batched, strided matrix products `C = A · op(B) (+ bias)` with B either `[N, K]` (torch's
 //! Linear weight layout, and `Q · Kᵀ`) or `[K, N]`; B may be stored f32, f16 or bf16.
-//! [`linear`] is the `x · Wᵀ + b` layer on top of it.
+//! `kernels::linear` is the `x · Wᵀ + b` layer, with variants per adapter.
 
 use super::{check_extent, check_f32, check_u32, words};
 use crate::error::{Error, Result};
@@ -150,78 +150,6 @@ pub fn matmul(
     plan.dispatch(&SPEC, &[("W_DTYPE", dtype)], &p, &[c, a, b, bias_v], wg)
 }
 
-/// Records the torch Linear `out = x · Wᵀ + b` for `x` [..., K], `w` [N, K], `b` [N],
-/// `out` [..., N]. `w` may be stored f32, f16 or bf16.
-pub fn linear(
-    plan: &mut PlanBuilder,
-    x: Value,
-    w: Value,
-    b: Option<Value>,
-    out: Value,
-) -> Result<()> {
-    let ws = plan.shape(w).to_vec();
-    if ws.len() != 2 {
-        return Err(Error::shape(
-            format!("Linear weight `{}`", plan.name(w)),
-            "[out, in]",
-            format!("{ws:?}"),
-        ));
-    }
-    let (n, k) = (ws[0], ws[1]);
-    let xs = plan.shape(x).to_vec();
-    if xs.last() != Some(&k) {
-        return Err(Error::shape(
-            format!(
-                "Linear input `{}` (weight `{}`)",
-                plan.name(x),
-                plan.name(w)
-            ),
-            format!("[..., {k}]"),
-            format!("{xs:?}"),
-        ));
-    }
-    let m: usize = xs[..xs.len() - 1].iter().product();
-    let os = plan.shape(out).to_vec();
-    if os.last() != Some(&n) || os.iter().product::<usize>() != m * n {
-        return Err(Error::shape(
-            format!("Linear output `{}`", plan.name(out)),
-            format!("[..., {n}] with {m} rows"),
-            format!("{os:?}"),
-        ));
-    }
-    if let Some(bv) = b {
-        super::check_numel(plan, bv, "Linear bias", n)?;
-    }
-    let desc = MatmulDesc {
-        m,
-        n,
-        k,
-        batch_outer: 1,
-        batch_inner: 1,
-        b_layout: BLayout::NK,
-        a: Strides {
-            off: 0,
-            row_stride: k,
-            batch_outer: 0,
-            batch_inner: 0,
-        },
-        b: Strides {
-            off: 0,
-            row_stride: k,
-            batch_outer: 0,
-            batch_inner: 0,
-        },
-        c: Strides {
-            off: 0,
-            row_stride: n,
-            batch_outer: 0,
-            batch_inner: 0,
-        },
-        bias_off: 0,
-    };
-    matmul(plan, &desc, x, w, b, out)
-}
-
 /// CPU twins (f64 accumulation). B is given as f32 values (decode halves first).
 pub mod cpu {
     use super::{BLayout, MatmulDesc};
@@ -249,22 +177,5 @@ pub mod cpu {
                 }
             }
         }
-    }
-
-    /// `x · Wᵀ + b` for `x` [M, K], `w` [N, K].
-    pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, k: usize) -> Vec<f32> {
-        let n = w.len() / k;
-        let m = x.len() / k;
-        let mut out = vec![0.0; m * n];
-        for i in 0..m {
-            for j in 0..n {
-                let mut acc = b.map_or(0.0, |bv| bv[j] as f64);
-                for t in 0..k {
-                    acc += x[i * k + t] as f64 * w[j * k + t] as f64;
-                }
-                out[i * n + j] = acc as f32;
-            }
-        }
-        out
     }
 }

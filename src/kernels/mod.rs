@@ -14,6 +14,7 @@ pub mod attention;
 pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
+pub mod linear;
 pub mod mano;
 pub mod matmul;
 pub mod patch_embed;
@@ -22,13 +23,16 @@ pub mod rotations;
 pub mod softmax;
 pub mod subdivide;
 
-/// Every shader family, `(name, source)`, for validation without a device.
+/// Every shader family, `(name, source)`, for validation without a device. Families whose
+/// name ends in `_subgroup` use subgroup operations (validate them with that capability).
 pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
     ("attention", attention::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
     ("layout", layout::SOURCE),
+    ("linear", linear::SOURCE),
+    ("linear_subgroup", linear::SUBGROUP_SOURCE),
     ("mano", mano::SOURCE),
     ("matmul", matmul::SOURCE),
     ("patch_embed", patch_embed::SOURCE),

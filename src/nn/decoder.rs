@@ -188,7 +188,7 @@ pub mod cpu {
     use crate::error::Result;
     use crate::kernels::activation::{cpu as act, Activation};
     use crate::kernels::attention::{cpu as attn, AttentionDesc, Rows};
-    use crate::kernels::{elementwise::cpu as ew, layernorm::cpu as ln, matmul::cpu as mm};
+    use crate::kernels::{elementwise::cpu as ew, layernorm::cpu as ln, linear::cpu as mm};
     use crate::nn::weights::WeightStore;
 
     struct Ctx<'a> {

@@ -4,7 +4,7 @@ use super::weights::Loader;
 use crate::error::Result;
 use crate::gpu::{PlanBuilder, Tensor, Value};
 use crate::kernels::activation::{self, Activation};
-use crate::kernels::{layernorm, matmul};
+use crate::kernels::layernorm;
 
 /// torch `nn.Linear`: `y = x · Wᵀ + b`, W `[out, in]` (f32, f16 or bf16), b `[out]` f32.
 #[derive(Clone, Debug)]
@@ -51,7 +51,7 @@ impl Linear {
     pub fn forward_into(&self, plan: &mut PlanBuilder, x: Value, out: Value) -> Result<()> {
         let w = plan.external(&self.weight);
         let b = self.bias.as_ref().map(|b| plan.external(b));
-        matmul::linear(plan, x, w, b, out)
+        crate::kernels::linear::linear(plan, x, w, b, out)
     }
 }
 
