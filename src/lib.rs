@@ -8,6 +8,7 @@ pub mod error;
 pub mod gpu;
 pub mod hand;
 pub mod kernels;
+pub mod metrics;
 pub mod nn;
 
 pub use error::{Error, Result};

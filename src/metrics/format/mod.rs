@@ -1,0 +1,155 @@
+//! Per-sequence prediction and ground-truth files (safetensors), documented for users in
+//! `examples/eval/FORMAT.md`.
+//!
+//! Tensor names are ARCTIC's keys without their `pred.` / `targets.` prefix. Floats may be
+//! F16, BF16, F32 or F64 (read as f32, metres); integers any integer type; flags BOOL, any
+//! integer or float type (non-zero = true; NaN = false).
+//!
+//! [`read_prediction`] / [`read_ground_truth`] parse and check files, [`write_prediction`] /
+//! [`write_ground_truth`] write them, and [`pair_files`] matches the
+//! files of a predictions directory with those of a ground-truth directory.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+mod read;
+mod write;
+
+pub use read::{read_ground_truth, read_prediction};
+pub use write::{write_ground_truth, write_prediction};
+
+/// Tensor names.
+pub mod names {
+    pub const RIGHT_VERTS: &str = "mano.v3d.cam.r";
+    pub const LEFT_VERTS: &str = "mano.v3d.cam.l";
+    pub const RIGHT_JOINTS: &str = "mano.j3d.cam.r";
+    pub const LEFT_JOINTS: &str = "mano.j3d.cam.l";
+    pub const OBJECT_VERTS: &str = "object.v.cam";
+    pub const RADIAN: &str = "object.radian";
+    pub const CLASS: &str = "object.class";
+    pub const IS_VALID: &str = "is_valid";
+    pub const RIGHT_VALID: &str = "right_valid";
+    pub const LEFT_VALID: &str = "left_valid";
+    pub const PART_IDS: &str = "object.parts_ids";
+    pub const DIAMETER: &str = "object.diameter";
+    pub const SYMMETRIC: &str = "object.symmetric";
+}
+
+/// The value written to the `format` metadata entry (not required when reading).
+pub const FORMAT_TAG: &str = "hopgpu-eval-v1";
+
+/// One sequence to evaluate.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SequencePair {
+    /// The ground-truth file's name without `.safetensors`.
+    pub name: String,
+    pub pred: PathBuf,
+    pub gt: PathBuf,
+}
+
+/// Pairs predictions with ground truth: two files make one pair; two directories pair each
+/// `NAME.safetensors` of the ground-truth directory with the file of the same name in the
+/// predictions directory (sorted by name; predictions without ground truth are not evaluated).
+pub fn pair_files(pred: &Path, gt: &Path) -> Result<Vec<SequencePair>> {
+    let stem = |p: &Path| {
+        let n = p
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        n.strip_suffix(".safetensors")
+            .map(str::to_string)
+            .unwrap_or(n)
+    };
+    for p in [pred, gt] {
+        if !p.exists() {
+            let e = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory");
+            return Err(Error::io(p, e));
+        }
+    }
+    match (pred.is_dir(), gt.is_dir()) {
+        (false, false) => Ok(vec![SequencePair {
+            name: stem(gt),
+            pred: pred.into(),
+            gt: gt.into(),
+        }]),
+        (true, true) => {
+            let entries = std::fs::read_dir(gt).map_err(|e| Error::io(gt, e))?;
+            let mut files = Vec::new();
+            for e in entries {
+                let p = e.map_err(|e| Error::io(gt, e))?.path();
+                if p.is_file() && p.extension().is_some_and(|x| x == "safetensors") {
+                    files.push(p);
+                }
+            }
+            files.sort();
+            if files.is_empty() {
+                return Err(Error::Invalid(format!(
+                    "{}: no .safetensors ground-truth files",
+                    gt.display()
+                )));
+            }
+            let mut missing = Vec::new();
+            let mut pairs = Vec::new();
+            for g in files {
+                let p = pred.join(g.file_name().unwrap_or_default());
+                if p.is_file() {
+                    pairs.push(SequencePair {
+                        name: stem(&g),
+                        pred: p,
+                        gt: g,
+                    });
+                } else {
+                    missing.push(p.display().to_string());
+                }
+            }
+            if !missing.is_empty() {
+                return Err(Error::Invalid(format!(
+                    "missing prediction file(s): {}",
+                    missing.join(", ")
+                )));
+            }
+            Ok(pairs)
+        }
+        _ => Err(Error::Invalid(format!(
+            "--pred {} and --gt {} must both be files or both be directories",
+            pred.display(),
+            gt.display()
+        ))),
+    }
+}
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    pub(crate) fn tmp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hopgpu-format-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn pairs_directories_by_file_name() {
+        let dir = tmp("pairs");
+        let (pd, gd) = (dir.join("pred"), dir.join("gt"));
+        std::fs::create_dir_all(&pd).unwrap();
+        std::fs::create_dir_all(&gd).unwrap();
+        for n in ["b", "a"] {
+            std::fs::write(gd.join(format!("{n}.safetensors")), b"x").unwrap();
+            std::fs::write(pd.join(format!("{n}.safetensors")), b"x").unwrap();
+        }
+        std::fs::write(pd.join("extra.safetensors"), b"x").unwrap();
+        let pairs = pair_files(&pd, &gd).unwrap();
+        assert_eq!(
+            pairs.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(),
+            vec!["a", "b"]
+        );
+        std::fs::write(gd.join("c.safetensors"), b"x").unwrap();
+        let e = pair_files(&pd, &gd).unwrap_err().to_string();
+        assert!(e.contains("c.safetensors"), "{e}");
+        assert!(pair_files(&pd.join("a.safetensors"), &gd).is_err());
+        let one = pair_files(&pd.join("a.safetensors"), &gd.join("b.safetensors")).unwrap();
+        assert_eq!(one[0].name, "b");
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
