@@ -1,5 +1,21 @@
 use crate::common::*;
-use hopgpu::kernels::attention::{self, cpu, AttentionDesc, Rows};
+use hopgpu::kernels::attention::{self, cpu, AttentionDesc, AttentionPath, Rows};
+use hopgpu::kernels::linear::LinearVariant;
+
+/// Every path this adapter can run.
+fn paths() -> Vec<AttentionPath> {
+    let mut v = vec![AttentionPath::Fused];
+    for lv in [
+        LinearVariant::Tiled,
+        LinearVariant::RegisterBlocked,
+        LinearVariant::Subgroup8,
+    ] {
+        if lv.supported(gpu()) {
+            v.push(AttentionPath::Matmul(lv));
+        }
+    }
+    v
+}
 
 fn check(bsz: usize, t: usize, s: usize, heads: usize, dh: usize, packed: bool, seed: u64) {
     let mut rng = Rng::new(seed);
@@ -46,22 +62,24 @@ fn check(bsz: usize, t: usize, s: usize, heads: usize, dh: usize, packed: bool, 
         upload("k", &[k.len()], &k),
         upload("v", &[v.len()], &v),
     );
-    let out = poisoned("out", &[bsz, t, w]);
-    let got = run_one(&out, |p, o| {
-        let (qv, kv, vv) = (p.external(&tq), p.external(&tk), p.external(&tv));
-        attention::attention(p, &desc, qv, kv, vv, o)
-    });
     let mut want = vec![0.0; bsz * t * w];
     cpu::attention(&desc, &q, &k, &v, &mut want);
-    assert_close(
-        &format!(
-            "attention b{bsz} t{t} s{} h{heads} dh{dh} packed={packed}",
-            desc.s
-        ),
-        &got,
-        &want,
-        1e-4,
-    );
+    for path in paths() {
+        let out = poisoned("out", &[bsz, t, w]);
+        let got = run_one(&out, |p, o| {
+            let (qv, kv, vv) = (p.external(&tq), p.external(&tk), p.external(&tv));
+            attention::attention_with(p, path, &desc, qv, kv, vv, o)
+        });
+        assert_close(
+            &format!(
+                "attention {path:?} b{bsz} t{t} s{} h{heads} dh{dh} packed={packed}",
+                desc.s
+            ),
+            &got,
+            &want,
+            1e-4,
+        );
+    }
 }
 
 #[test]

@@ -12,10 +12,13 @@ struct Params {
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
 @group(0) @binding(2) var<storage, read> x: array<f32>;
 
-const WG: u32 = 256u;
+// Lanes per row (a power of two ≤ 256) for this entry point: 256 on GPUs. CPU adapters use
+// the `*_rows` entry point below instead: llvmpipe pays per workgroup and runs barriers as
+// software switches between a workgroup's SIMD groups, so one row per invocation wins there.
+override WG: u32 = 256u;
 var<workgroup> red: array<f32, 256>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn softmax(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
     let row = wg.y * nwg.x + wg.x;
@@ -48,4 +51,19 @@ fn softmax(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     for (var c = lid; c < p.cols; c += WG) {
         out[base + c] = exp(p.scale * x[base + c] - row_max) * inv;
     }
+}
+
+// One invocation per row, 64 rows per workgroup, no barriers (CPU adapters).
+@compute @workgroup_size(64)
+fn softmax_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let row = (wg.y * nwg.x + wg.x) * 64u + lid;
+    if (row >= p.rows) { return; }
+    let base = row * p.cols;
+    var m = -3.402823e38;
+    for (var c = 0u; c < p.cols; c++) { m = max(m, p.scale * x[base + c]); }
+    var sum = 0.0;
+    for (var c = 0u; c < p.cols; c++) { sum += exp(p.scale * x[base + c] - m); }
+    let inv = 1.0 / sum;
+    for (var c = 0u; c < p.cols; c++) { out[base + c] = exp(p.scale * x[base + c] - m) * inv; }
 }

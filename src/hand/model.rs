@@ -123,6 +123,17 @@ impl ManoModel {
         let f = get("f", &[NUM_FACES, 3]);
         let hands_components = get("hands_components", &[45, 45]);
         let hands_mean = get("hands_mean", &[45]);
+        let want_side = match side {
+            Side::Right => "right",
+            Side::Left => "left",
+        };
+        if let Some(s) = store.metadata("side") {
+            if s != want_side {
+                problems.push(format!(
+                    "the file is a {s} hand (metadata `side`), a {want_side} hand was asked for"
+                ));
+            }
+        }
         if !problems.is_empty() {
             return Err(Error::Weights {
                 source: store.source().to_string(),
@@ -178,4 +189,27 @@ impl ManoModel {
     pub fn open(path: impl AsRef<std::path::Path>, side: Side) -> Result<ManoModel> {
         Self::from_store(&WeightStore::open(path)?, "", side)
     }
+}
+
+/// The known defect of `MANO_LEFT.pkl`: its shapedirs' x component equals the right hand's,
+/// where mirroring requires it negated. ARCTIC and HaMeR test
+/// `Σ |left.shapedirs[:, 0, :] − right.shapedirs[:, 0, :]| < 1` and negate the left x row when
+/// it holds; this does the same. Returns whether the left model was changed.
+pub fn fix_left_shapedirs(left: &mut ManoModel, right: &ManoModel) -> bool {
+    let x_row = |m: &ManoModel, v: usize, l: usize| m.shapedirs[(v * 3) * NUM_BETAS + l];
+    let mut diff = 0.0f64;
+    for v in 0..NUM_VERTS {
+        for l in 0..NUM_BETAS {
+            diff += (x_row(left, v, l) as f64 - x_row(right, v, l) as f64).abs();
+        }
+    }
+    if diff >= 1.0 {
+        return false;
+    }
+    for v in 0..NUM_VERTS {
+        for l in 0..NUM_BETAS {
+            left.shapedirs[(v * 3) * NUM_BETAS + l] *= -1.0;
+        }
+    }
+    true
 }

@@ -1,7 +1,9 @@
 //! Fused multi-head scaled dot-product attention (self or cross), any token counts, head dim
 //! up to 256; q, k, v may be separate tensors or slices of one packed projection.
 
-use super::{check_extent, check_f32, check_u32, words};
+use super::layout::{self, Block, CopyDesc};
+use super::linear::{self, LinearVariant};
+use super::{check_extent, check_f32, check_u32, softmax, words};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 
@@ -63,9 +65,49 @@ pub struct AttentionDesc {
     pub out: Rows,
 }
 
-/// Records `out = softmax(scale · q kᵀ) v` per batch and head.
+/// How attention is computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AttentionPath {
+    /// One fused kernel with an online softmax (any key count; no scores in memory).
+    Fused,
+    /// Per-head copies, scores = Q·Kᵀ and context = P·V with the given Linear variant, and a
+    /// row softmax: on CPU adapters the fast Linear kernels make this far faster than the
+    /// fused kernel, whose per-lane gathers and barriers llvmpipe executes slowly.
+    Matmul(LinearVariant),
+}
+
+impl AttentionPath {
+    /// Matmul on CPU adapters when the scores fit one binding; fused otherwise.
+    pub fn for_adapter(plan: &PlanBuilder, d: &AttentionDesc) -> AttentionPath {
+        let gpu = plan.gpu();
+        let scores = (d.batch * d.heads * d.t * d.s * 4) as u64;
+        if gpu.adapter_info().device_type == wgpu::DeviceType::Cpu
+            && gpu.check_binding_size("scores", scores).is_ok()
+        {
+            AttentionPath::Matmul(LinearVariant::for_adapter(gpu))
+        } else {
+            AttentionPath::Fused
+        }
+    }
+}
+
+/// Records `out = softmax(scale · q kᵀ) v` per batch and head, on the adapter's path.
 pub fn attention(
     plan: &mut PlanBuilder,
+    d: &AttentionDesc,
+    q: Value,
+    k: Value,
+    v: Value,
+    out: Value,
+) -> Result<()> {
+    let path = AttentionPath::for_adapter(plan, d);
+    attention_with(plan, path, d, q, k, v, out)
+}
+
+/// [`attention`] on an explicit path.
+pub fn attention_with(
+    plan: &mut PlanBuilder,
+    path: AttentionPath,
     d: &AttentionDesc,
     q: Value,
     k: Value,
@@ -75,6 +117,96 @@ pub fn attention(
     if d.batch == 0 || d.t == 0 || d.heads == 0 {
         return Ok(());
     }
+    validate(plan, d, q, k, v, out)?;
+    match path {
+        AttentionPath::Fused => fused(plan, d, q, k, v, out),
+        AttentionPath::Matmul(variant) => via_matmul(plan, variant, d, q, k, v, out),
+    }
+}
+
+/// Per-head layout [B·H, tokens, dh] ← the rows of a projection.
+fn gather_heads(
+    plan: &mut PlanBuilder,
+    d: &AttentionDesc,
+    src: Value,
+    rows: &Rows,
+    tokens: usize,
+    dst: Value,
+) -> Result<()> {
+    for b in 0..d.batch {
+        let cd = CopyDesc {
+            batch: d.heads,
+            rows: tokens,
+            cols: d.head_dim,
+            from: Block {
+                off: rows.off + b * rows.batch_stride,
+                batch_stride: d.head_dim,
+                row_stride: rows.row_stride,
+            },
+            to: Block {
+                off: b * d.heads * tokens * d.head_dim,
+                batch_stride: tokens * d.head_dim,
+                row_stride: d.head_dim,
+            },
+        };
+        layout::copy2d(plan, &cd, src, dst)?;
+    }
+    Ok(())
+}
+
+fn via_matmul(
+    plan: &mut PlanBuilder,
+    variant: LinearVariant,
+    d: &AttentionDesc,
+    q: Value,
+    k: Value,
+    v: Value,
+    out: Value,
+) -> Result<()> {
+    let (bh, dh) = (d.batch * d.heads, d.head_dim);
+    let qh = plan.temp("attention.q_heads", &[bh, d.t, dh])?;
+    let kh = plan.temp("attention.k_heads", &[bh, d.s, dh])?;
+    let vh = plan.temp("attention.v_heads", &[bh, d.s, dh])?;
+    let vt = plan.temp("attention.v_heads_t", &[bh, dh, d.s])?;
+    gather_heads(plan, d, q, &d.q, d.t, qh)?;
+    gather_heads(plan, d, k, &d.k, d.s, kh)?;
+    gather_heads(plan, d, v, &d.v, d.s, vh)?;
+    layout::transpose(plan, bh, d.s, dh, vh, vt)?;
+    let scores = plan.temp("attention.scores", &[bh, d.t, d.s])?;
+    linear::batched_nt(plan, variant, bh, d.t, d.s, dh, qh, kh, scores)?;
+    let probs = plan.temp("attention.probs", &[bh, d.t, d.s])?;
+    softmax::softmax(plan, scores, d.scale, probs)?;
+    let ctx = plan.temp("attention.context_heads", &[bh, d.t, dh])?;
+    linear::batched_nt(plan, variant, bh, d.t, dh, d.s, probs, vt, ctx)?;
+    for b in 0..d.batch {
+        let cd = CopyDesc {
+            batch: d.heads,
+            rows: d.t,
+            cols: dh,
+            from: Block {
+                off: b * d.heads * d.t * dh,
+                batch_stride: d.t * dh,
+                row_stride: dh,
+            },
+            to: Block {
+                off: b * d.out.batch_stride,
+                batch_stride: dh,
+                row_stride: d.out.row_stride,
+            },
+        };
+        layout::copy2d(plan, &cd, ctx, out)?;
+    }
+    Ok(())
+}
+
+fn validate(
+    plan: &PlanBuilder,
+    d: &AttentionDesc,
+    q: Value,
+    k: Value,
+    v: Value,
+    out: Value,
+) -> Result<()> {
     if d.s == 0 || d.head_dim == 0 || d.head_dim > MAX_HEAD_DIM {
         return Err(Error::Invalid(format!(
             "attention needs at least one key and a head dim in 1..={MAX_HEAD_DIM}; got {} keys, head dim {}",
@@ -109,6 +241,18 @@ pub fn attention(
             d.t, d.heads, d.batch
         )));
     }
+    Ok(())
+}
+
+/// The fused kernel.
+fn fused(
+    plan: &mut PlanBuilder,
+    d: &AttentionDesc,
+    q: Value,
+    k: Value,
+    v: Value,
+    out: Value,
+) -> Result<()> {
     let u = check_u32;
     let p = words(&[
         u("query tokens", d.t)?,

@@ -7,17 +7,24 @@ use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 /// `shaders/layernorm.wgsl`.
 pub const SOURCE: &str = include_str!("../../shaders/layernorm.wgsl");
 
+const BINDINGS: &[Access] = &[
+    Access::Uniform,
+    Access::ReadWrite,
+    Access::Read,
+    Access::Read,
+    Access::Read,
+];
 const SPEC: KernelSpec = KernelSpec {
     family: "layernorm",
     source: SOURCE,
     entry: "layernorm",
-    bindings: &[
-        Access::Uniform,
-        Access::ReadWrite,
-        Access::Read,
-        Access::Read,
-        Access::Read,
-    ],
+    bindings: BINDINGS,
+};
+const ROWS: KernelSpec = KernelSpec {
+    family: "layernorm",
+    source: SOURCE,
+    entry: "layernorm_rows",
+    bindings: BINDINGS,
 };
 
 /// `out = (x − mean) / sqrt(var + eps) · gamma + beta` per row; `gamma`, `beta` [C] f32.
@@ -29,6 +36,22 @@ pub fn layernorm(
     eps: f32,
     out: Value,
 ) -> Result<()> {
+    let lanes = super::row_lanes(plan);
+    layernorm_with_lanes(plan, x, gamma, beta, eps, out, lanes as u32)
+}
+
+/// [`layernorm`] with an explicit number of lanes per row (a power of two in 1..=256).
+#[allow(clippy::too_many_arguments)]
+pub fn layernorm_with_lanes(
+    plan: &mut PlanBuilder,
+    x: Value,
+    gamma: Value,
+    beta: Value,
+    eps: f32,
+    out: Value,
+    lanes: u32,
+) -> Result<()> {
+    super::check_lanes(lanes)?;
     check_f32(plan, x, "input")?;
     check_f32(plan, gamma, "LayerNorm weight")?;
     check_f32(plan, beta, "LayerNorm bias")?;
@@ -51,8 +74,19 @@ pub fn layernorm(
         eps.to_bits(),
         0,
     ]);
+    if lanes == 1 {
+        // One invocation per row (CPU adapters): no barriers, few workgroups.
+        let g = grid(plan, rows, 64)?;
+        return plan.dispatch(&ROWS, &[], &p, &[out, x, gamma, beta], g);
+    }
     let g = grid(plan, rows, 1)?;
-    plan.dispatch(&SPEC, &[], &p, &[out, x, gamma, beta], g)
+    plan.dispatch(
+        &SPEC,
+        &[("WG", lanes as f64)],
+        &p,
+        &[out, x, gamma, beta],
+        g,
+    )
 }
 
 /// CPU twin.

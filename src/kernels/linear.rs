@@ -188,23 +188,114 @@ pub fn linear_with(
         LinearVariant::RegisterBlocked => &REGISTER,
         LinearVariant::Subgroup8 => &SUBGROUP,
     };
+    dispatch_blocked(plan, spec, variant, 1, [m, n, k], [0, 0, 0], x, w, b, out)
+}
+
+/// `batch` independent products `out[z] = a[z] · w[z]ᵀ` of contiguous `a` [batch, M, K],
+/// `w` [batch, N, K] and `out` [batch, M, N] (e.g. per-head attention scores).
+#[allow(clippy::too_many_arguments)]
+pub fn batched_nt(
+    plan: &mut PlanBuilder,
+    variant: LinearVariant,
+    batch: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Value,
+    w: Value,
+    out: Value,
+) -> Result<()> {
+    if batch == 0 || m == 0 || n == 0 {
+        return Ok(());
+    }
+    if k > 0 {
+        super::check_extent(plan, a, "batched product A", batch * m * k - 1)?;
+        super::check_extent(plan, w, "batched product B", batch * n * k - 1)?;
+    }
+    super::check_extent(plan, out, "batched product output", batch * m * n - 1)?;
+    let spec = match variant {
+        LinearVariant::Tiled => {
+            let desc = MatmulDesc {
+                m,
+                n,
+                k,
+                batch_outer: batch,
+                batch_inner: 1,
+                b_layout: BLayout::NK,
+                a: Strides {
+                    row_stride: k,
+                    batch_outer: m * k,
+                    ..Default::default()
+                },
+                b: Strides {
+                    row_stride: k,
+                    batch_outer: n * k,
+                    ..Default::default()
+                },
+                c: Strides {
+                    row_stride: n,
+                    batch_outer: m * n,
+                    ..Default::default()
+                },
+                bias_off: 0,
+            };
+            return matmul::matmul(plan, &desc, a, w, None, out);
+        }
+        LinearVariant::RegisterBlocked => &REGISTER,
+        LinearVariant::Subgroup8 => &SUBGROUP,
+    };
+    if !variant.supported(plan.gpu()) {
+        return Err(Error::Invalid(format!(
+            "Linear variant {variant:?} is not supported on `{}`",
+            plan.gpu().adapter_name()
+        )));
+    }
+    dispatch_blocked(
+        plan,
+        spec,
+        variant,
+        batch,
+        [m, n, k],
+        [m * k, m * n, n * k],
+        a,
+        w,
+        None,
+        out,
+    )
+}
+
+/// Dispatches a register-blocked or subgroup kernel; `strides` = (A, C, W) batch strides.
+#[allow(clippy::too_many_arguments)]
+fn dispatch_blocked(
+    plan: &mut PlanBuilder,
+    spec: &KernelSpec,
+    variant: LinearVariant,
+    batch: usize,
+    [m, n, k]: [usize; 3],
+    strides: [usize; 3],
+    x: Value,
+    w: Value,
+    b: Option<Value>,
+    out: Value,
+) -> Result<()> {
     check_f32(plan, x, "Linear input")?;
     check_f32(plan, out, "Linear output")?;
     let (tm, tn) = variant.tile();
+    let u = check_u32;
     let p = words(&[
-        check_u32("m", m)?,
-        check_u32("n", n)?,
-        check_u32("k", k)?,
+        u("m", m)?,
+        u("n", n)?,
+        u("k", k)?,
         b.is_some() as u32,
-        0,
-        0,
-        0,
+        u("A batch stride", strides[0])?,
+        u("C batch stride", strides[1])?,
+        u("W batch stride", strides[2])?,
         0,
     ]);
     let wg = [
-        check_u32("column tiles", n.div_ceil(tn))?,
-        check_u32("row tiles", m.div_ceil(tm))?,
-        1,
+        u("column tiles", n.div_ceil(tn))?,
+        u("row tiles", m.div_ceil(tm))?,
+        u("batch", batch)?,
     ];
     let dtype = plan.dtype(w).shader_code() as f64;
     let bias = b.unwrap_or(x);

@@ -112,3 +112,23 @@ pub(crate) fn grid(plan: &PlanBuilder, threads: usize, wg: usize) -> Result<[u32
         plan.gpu().limits().max_compute_workgroups_per_dimension,
     ))
 }
+
+/// Lanes per row for the row-reduction kernels (softmax, LayerNorm): on CPU adapters one
+/// invocation per row (1: the `*_rows` entry points; llvmpipe pays per workgroup and per
+/// barrier, measured 6× slower with a workgroup per row), 256 elsewhere.
+pub(crate) fn row_lanes(plan: &PlanBuilder) -> f64 {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        1.0
+    } else {
+        256.0
+    }
+}
+
+pub(crate) fn check_lanes(lanes: u32) -> Result<()> {
+    if lanes == 0 || lanes > 256 || !lanes.is_power_of_two() {
+        return Err(Error::Invalid(format!(
+            "lanes per row must be a power of two in 1..=256, got {lanes}"
+        )));
+    }
+    Ok(())
+}

@@ -7,15 +7,35 @@ use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 /// `shaders/softmax.wgsl`.
 pub const SOURCE: &str = include_str!("../../shaders/softmax.wgsl");
 
+const BINDINGS: &[Access] = &[Access::Uniform, Access::ReadWrite, Access::Read];
 const SPEC: KernelSpec = KernelSpec {
     family: "softmax",
     source: SOURCE,
     entry: "softmax",
-    bindings: &[Access::Uniform, Access::ReadWrite, Access::Read],
+    bindings: BINDINGS,
+};
+const ROWS: KernelSpec = KernelSpec {
+    family: "softmax",
+    source: SOURCE,
+    entry: "softmax_rows",
+    bindings: BINDINGS,
 };
 
 /// `out[r, :] = softmax(scale · x[r, :])` over the last dimension of `x`.
 pub fn softmax(plan: &mut PlanBuilder, x: Value, scale: f32, out: Value) -> Result<()> {
+    let lanes = super::row_lanes(plan);
+    softmax_with_lanes(plan, x, scale, out, lanes as u32)
+}
+
+/// [`softmax`] with an explicit number of lanes per row (a power of two in 1..=256).
+pub fn softmax_with_lanes(
+    plan: &mut PlanBuilder,
+    x: Value,
+    scale: f32,
+    out: Value,
+    lanes: u32,
+) -> Result<()> {
+    super::check_lanes(lanes)?;
     check_f32(plan, x, "input")?;
     let cols = *plan.shape(x).last().unwrap_or(&0);
     let n = numel(plan, x);
@@ -34,8 +54,13 @@ pub fn softmax(plan: &mut PlanBuilder, x: Value, scale: f32, out: Value) -> Resu
         scale.to_bits(),
         0,
     ]);
+    if lanes == 1 {
+        // One invocation per row (CPU adapters): no barriers, few workgroups.
+        let g = grid(plan, rows, 64)?;
+        return plan.dispatch(&ROWS, &[], &p, &[out, x], g);
+    }
     let g = grid(plan, rows, 1)?;
-    plan.dispatch(&SPEC, &[], &p, &[out, x], g)
+    plan.dispatch(&SPEC, &[("WG", lanes as f64)], &p, &[out, x], g)
 }
 
 /// CPU twin.
