@@ -7,6 +7,7 @@ mod activation;
 mod attention;
 mod elementwise;
 mod golden;
+mod hand;
 mod layernorm;
 mod layout;
 mod linear;

@@ -39,7 +39,16 @@ fn chain_skin_joints_keypoints_match_twins() {
         let v_posed = rng.vec(batch * verts * 3, 0.1);
         let mut weights = vec![0.0f32; verts * 16];
         for v in 0..verts {
-            let raw: Vec<f32> = (0..16).map(|_| rng.uniform().abs()).collect();
+            // Sparse like real skinning weights: about a third of the joints, at least one.
+            let raw: Vec<f32> = (0..16)
+                .map(|j| {
+                    if j == v % 16 || rng.uniform() > 0.3 {
+                        rng.uniform().abs() + 0.01
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
             let s: f32 = raw.iter().sum();
             for j in 0..16 {
                 weights[v * 16 + j] = raw[j] / s;
@@ -51,7 +60,7 @@ fn chain_skin_joints_keypoints_match_twins() {
             upload("rot", &[batch, 16, 9], &rot),
             upload("joints", &[batch, 16, 3], &joints),
             upload("v_posed", &[batch, verts, 3], &v_posed),
-            upload("w", &[verts, 16], &weights),
+            upload("w", &[verts, 33], &k::pack_skin_weights(&weights)),
             upload("transl", &[batch, 3], &transl),
         );
         let (oa, op, ov, oj, ok, of) = (

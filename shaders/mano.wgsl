@@ -112,7 +112,10 @@ fn kinematic_chain(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
     }
 }
 
-// in0 = A [B,16,12], in1 = v_posed [B,V,3], in2 = skinning weights [V,16], in3 = transl [B,3].
+// in0 = A [B,16,12], in1 = v_posed [B,V,3], in2 = packed skinning weights [V, 33] (word 0:
+// the count n of non-zero weights as u32 bits, words 1..=16: their joints as u32 bits, words
+// 17..=32: the weights), in3 = transl [B,3]. Only non-zero weights are visited: skinning
+// weights are sparse (a few joints per vertex), and each visit costs 13 gathers.
 @compute @workgroup_size(64)
 fn skin(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
@@ -122,8 +125,11 @@ fn skin(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let v = i % p.verts;
     let x = vec4<f32>(in1[i * 3u], in1[i * 3u + 1u], in1[i * 3u + 2u], 1.0);
     var acc = vec3<f32>(0.0);
-    for (var j = 0u; j < 16u; j++) {
-        let w = in2[v * 16u + j];
+    let base = v * 33u;
+    let n = min(bitcast<u32>(in2[base]), 16u);
+    for (var k = 0u; k < n; k++) {
+        let j = min(bitcast<u32>(in2[base + 1u + k]), 15u);
+        let w = in2[base + 17u + k];
         let o = (b * 16u + j) * 12u;
         let r0 = vec4<f32>(in0[o], in0[o + 1u], in0[o + 2u], in0[o + 3u]);
         let r1 = vec4<f32>(in0[o + 4u], in0[o + 5u], in0[o + 6u], in0[o + 7u]);

@@ -2,7 +2,7 @@
 //! MANO's 778 vertices and 1538 faces plus the 14 wrist-sealing faces (778 + 2328 edge
 //! midpoints). Posing it is a fixed linear map of the posed 778-vertex hand.
 
-use super::model::{ManoModel, NUM_VERTS, WRIST_SEAL_FACES};
+use super::model::{ManoModel, NUM_VERTS};
 use crate::error::{Error, Result};
 use crate::kernels::subdivide::cpu;
 
@@ -25,9 +25,7 @@ pub struct DenseHand {
 impl DenseHand {
     /// Builds the dense hand of `model` (its faces closed with the wrist seal).
     pub fn new(model: &ManoModel) -> Result<DenseHand> {
-        let mut closed = model.faces.clone();
-        closed.extend_from_slice(&WRIST_SEAL_FACES);
-        let (faces, edges) = cpu::subdivide(NUM_VERTS, &closed);
+        let (faces, edges) = cpu::subdivide(NUM_VERTS, &model.closed_faces());
         if NUM_VERTS + edges.len() != NUM_DENSE_VERTS {
             return Err(Error::Invalid(format!(
                 "{}: the closed hand has {} unique edges, so {} dense vertices instead of {NUM_DENSE_VERTS}; is the mesh MANO's topology?",

@@ -77,7 +77,8 @@ pub struct ManoLayer {
     v_template: Tensor,
     shapedirs: Tensor,
     posedirs: Tensor,
-    j_regressor: Tensor,
+    joint_template: Tensor,
+    joint_shapedirs: Tensor,
     weights: Tensor,
     components: Tensor,
     mean: Tensor,
@@ -91,6 +92,10 @@ impl ManoLayer {
             parents[j] = p.unwrap_or(0) as u32;
         }
         let order = OPENPOSE_ORDER.map(|o| o as u32);
+        // J = J_regressor · (v_template + shapedirs · β) = J_regressor·v_template +
+        // (J_regressor·shapedirs) · β: exact, and a [48 × 10] product per hand on the GPU
+        // instead of a [16 × 778] · [778 × 3] one.
+        let (jt, js) = joint_blend(m);
         let tips = FINGERTIP_VERTS.map(|v| v as u32);
         Ok(ManoLayer {
             source: m.source.clone(),
@@ -108,12 +113,17 @@ impl ManoLayer {
                 &[NUM_VERTS * 3, NUM_POSE_FEATURES],
                 &m.posedirs,
             )?,
-            j_regressor: gpu.upload(
-                "mano.J_regressor",
-                &[NUM_JOINTS, NUM_VERTS],
-                &m.j_regressor,
+            joint_template: gpu.upload("mano.J_regressor·v_template", &[NUM_JOINTS * 3], &jt)?,
+            joint_shapedirs: gpu.upload(
+                "mano.J_regressor·shapedirs",
+                &[NUM_JOINTS * 3, NUM_BETAS],
+                &js,
             )?,
-            weights: gpu.upload("mano.weights", &[NUM_VERTS, NUM_JOINTS], &m.weights)?,
+            weights: gpu.upload(
+                "mano.weights (packed non-zeros)",
+                &[NUM_VERTS, 33],
+                &k::pack_skin_weights(&m.weights),
+            )?,
             components: gpu.upload("mano.hands_components", &[45, 45], &m.hands_components)?,
             mean: gpu.upload("mano.hands_mean", &[45], &m.hands_mean)?,
         })
@@ -220,33 +230,13 @@ impl ManoLayer {
             plan.external(&self.v_template),
         );
         crate::kernels::linear::linear(plan, x.betas, sd, Some(vt), v_shaped)?;
-        // J = J_regressor [16, 778] · v_shaped[b] [778, 3].
-        let joints_rest = plan.temp("mano.joints_rest", &[batch, 16, 3])?;
-        let jr = plan.external(&self.j_regressor);
-        let d = MatmulDesc {
-            m: NUM_JOINTS,
-            n: 3,
-            k: NUM_VERTS,
-            batch_outer: batch,
-            batch_inner: 1,
-            b_layout: BLayout::KN,
-            a: Strides {
-                row_stride: NUM_VERTS,
-                ..Default::default()
-            },
-            b: Strides {
-                row_stride: 3,
-                batch_outer: NUM_VERTS * 3,
-                ..Default::default()
-            },
-            c: Strides {
-                row_stride: 3,
-                batch_outer: 48,
-                ..Default::default()
-            },
-            bias_off: 0,
-        };
-        matmul::matmul(plan, &d, jr, v_shaped, None, joints_rest)?;
+        // Rest joints from β directly (see `joint_blend`).
+        let joints_rest = plan.temp("mano.joints_rest", &[batch, 48])?;
+        let (js, jt) = (
+            plan.external(&self.joint_shapedirs),
+            plan.external(&self.joint_template),
+        );
+        crate::kernels::linear::linear(plan, x.betas, js, Some(jt), joints_rest)?;
         // v_posed = v_shaped + posedirs · (R − I).
         let feats = plan.temp("mano.pose_features", &[batch, NUM_POSE_FEATURES])?;
         k::pose_features(plan, t, batch, rot, feats)?;
@@ -272,6 +262,31 @@ impl ManoLayer {
             rotations: rot,
         })
     }
+}
+
+/// (J_regressor · v_template [48], J_regressor · shapedirs [48 × 10]), accumulated in f64.
+fn joint_blend(m: &ManoModel) -> (Vec<f32>, Vec<f32>) {
+    let mut jt = vec![0.0f64; NUM_JOINTS * 3];
+    let mut js = vec![0.0f64; NUM_JOINTS * 3 * NUM_BETAS];
+    for j in 0..NUM_JOINTS {
+        for v in 0..NUM_VERTS {
+            let r = m.j_regressor[j * NUM_VERTS + v] as f64;
+            if r == 0.0 {
+                continue;
+            }
+            for c in 0..3 {
+                jt[j * 3 + c] += r * m.v_template[v * 3 + c] as f64;
+                for l in 0..NUM_BETAS {
+                    js[(j * 3 + c) * NUM_BETAS + l] +=
+                        r * m.shapedirs[(v * 3 + c) * NUM_BETAS + l] as f64;
+                }
+            }
+        }
+    }
+    (
+        jt.iter().map(|&x| x as f32).collect(),
+        js.iter().map(|&x| x as f32).collect(),
+    )
 }
 
 /// Copies `cols` values per hand from `src` [B, cols] into `dst` rows of `stride` at `offset`.

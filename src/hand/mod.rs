@@ -5,6 +5,17 @@ pub mod dense;
 pub mod mano;
 pub mod model;
 pub mod rotations;
+pub mod synthetic;
 
 pub use mano::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoOutputs};
 pub use model::{ManoModel, Side};
+pub use synthetic::synthetic_hand;
+
+/// The MANO model to use: the file at `path` when one is given, else the synthetic stand-in
+/// (whose `source` and `synthetic` flag say so — report them wherever the hand is used).
+pub fn model_or_synthetic(path: Option<&std::path::Path>, side: Side) -> crate::Result<ManoModel> {
+    match path {
+        Some(p) => ManoModel::open(p, side),
+        None => Ok(synthetic_hand(side)),
+    }
+}

@@ -185,6 +185,32 @@ impl ManoModel {
         })
     }
 
+    /// The faces closed with the 14 wrist-seal faces, the seal oriented like the model's own
+    /// faces (a consistent surface runs each shared edge in opposite directions). The seal's
+    /// orientation is decided from the mesh, not from the side, because a mirrored left model
+    /// may or may not have had its faces reversed.
+    pub fn closed_faces(&self) -> Vec<[u32; 3]> {
+        let directed: std::collections::HashSet<(u32, u32)> = self
+            .faces
+            .iter()
+            .flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])])
+            .collect();
+        let (mut same, mut opposite) = (0, 0);
+        for f in WRIST_SEAL_FACES {
+            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
+                same += directed.contains(&(a, b)) as usize;
+                opposite += directed.contains(&(b, a)) as usize;
+            }
+        }
+        let mut out = self.faces.clone();
+        if same > opposite {
+            out.extend(WRIST_SEAL_FACES.iter().map(|&[a, b, c]| [a, c, b]));
+        } else {
+            out.extend_from_slice(&WRIST_SEAL_FACES);
+        }
+        out
+    }
+
     /// Opens a MANO safetensors file (see `weights-format/MANO.md`).
     pub fn open(path: impl AsRef<std::path::Path>, side: Side) -> Result<ManoModel> {
         Self::from_store(&WeightStore::open(path)?, "", side)

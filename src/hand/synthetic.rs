@@ -1087,11 +1087,11 @@ pub fn wrist_seal_faces(side: Side) -> [[u32; 3]; 14] {
     }
 }
 
-/// The model's faces plus the seal of its side: a closed, consistently outward surface.
+/// The model's faces plus the seal: a closed, consistently outward surface. (Delegates to
+/// [`ManoModel::closed_faces`], which orients the seal from the mesh; for the synthetic hands
+/// that equals [`wrist_seal_faces`] of the side, as the tests check.)
 pub fn closed_faces(model: &ManoModel) -> Vec<[u32; 3]> {
-    let mut f = model.faces.clone();
-    f.extend_from_slice(&wrist_seal_faces(model.side));
-    f
+    model.closed_faces()
 }
 
 /// The synthetic right hand, or the left one (its mirror image through x = 0). Named as

@@ -133,7 +133,26 @@ pub fn kinematic_chain(
     )
 }
 
-/// Linear blend skinning: `v_posed` [B,V,3], `transforms` [B,16,12], `weights` [V,16],
+/// Packs dense skinning weights [V × 16] for [`skin`]: per vertex [count, 16 joint ids, 16
+/// weights] (ids and count as u32 bit patterns), non-zero weights first in joint order.
+pub fn pack_skin_weights(dense: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(dense.len() / 16 * 33);
+    for row in dense.chunks_exact(16) {
+        let nz: Vec<(u32, f32)> = row
+            .iter()
+            .enumerate()
+            .filter(|(_, &w)| w != 0.0)
+            .map(|(j, &w)| (j as u32, w))
+            .collect();
+        out.push(f32::from_bits(nz.len() as u32));
+        out.extend((0..16).map(|k| f32::from_bits(nz.get(k).map_or(0, |e| e.0))));
+        out.extend((0..16).map(|k| nz.get(k).map_or(0.0, |e| e.1)));
+    }
+    out
+}
+
+/// Linear blend skinning: `v_posed` [B,V,3], `transforms` [B,16,12], `weights` [V,33] packed
+/// by [`pack_skin_weights`],
 /// `transl` [B,3] → `out` [B,V,3].
 #[allow(clippy::too_many_arguments)]
 pub fn skin(
@@ -148,7 +167,7 @@ pub fn skin(
 ) -> Result<()> {
     check(plan, transforms, "joint transforms", batch * 192)?;
     check(plan, v_posed, "posed rest vertices", batch * t.verts * 3)?;
-    check(plan, weights, "skinning weights", t.verts * 16)?;
+    check(plan, weights, "packed skinning weights", t.verts * 33)?;
     check(plan, transl, "transl", batch * 3)?;
     check(plan, out, "vertices", batch * t.verts * 3)?;
     let g = grid(plan, batch * t.verts, 64)?;

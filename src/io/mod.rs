@@ -1,0 +1,4 @@
+//! Files and pictures: meshes as OBJ, shaded renders and overlays as PNG.
+
+pub mod obj;
+pub mod overlay;
