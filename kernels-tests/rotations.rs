@@ -51,6 +51,50 @@ fn conversions_match_twins_at_awkward_counts() {
 }
 
 #[test]
+fn matrix_to_axis_angle_inverts_rodrigues_including_near_zero_and_pi() {
+    let mut rng = Rng::new(101);
+    let mut aa: Vec<[f64; 3]> = (0..64)
+        .map(|_| {
+            // Random axis, angle in [0, π).
+            let v = [
+                rng.uniform() as f64,
+                rng.uniform() as f64,
+                rng.uniform() as f64,
+            ];
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
+            let t = (rng.uniform() as f64 * 0.5 + 0.5) * 3.1;
+            [v[0] / n * t, v[1] / n * t, v[2] / n * t]
+        })
+        .collect();
+    aa.push([0.0, 0.0, 0.0]);
+    aa.push([1e-5, -2e-5, 0.0]);
+    aa.push([0.0, std::f64::consts::PI - 1e-4, 0.0]);
+    aa.push([0.3, 0.2, 2.9]);
+    let mats: Vec<[f64; 9]> = aa.iter().map(|v| cpu::axis_angle_to_matrix(*v)).collect();
+    for (v, m) in aa.iter().zip(&mats) {
+        let back = cpu::matrix_to_axis_angle(*m);
+        assert!(
+            v.iter().zip(back).all(|(a, b)| (a - b).abs() < 1e-9),
+            "{v:?} -> {back:?}"
+        );
+    }
+    let n = mats.len();
+    let flat: Vec<f32> = mats.iter().flatten().map(|&x| x as f32).collect();
+    let tm = upload("m", &[n, 3, 3], &flat);
+    let out = poisoned("aa", &[n, 3]);
+    let got = run_one(&out, |p, o| {
+        let m = p.external(&tm);
+        rotations::matrix_to_axis_angle(p, m, o)
+    });
+    let want: Vec<f32> = flat
+        .chunks_exact(9)
+        .flat_map(|m| cpu::matrix_to_axis_angle(std::array::from_fn(|i| m[i] as f64)))
+        .map(|x| x as f32)
+        .collect();
+    assert_close("matrix → axis-angle", &got, &want, 1e-5);
+}
+
+#[test]
 fn twins_give_proper_rotations_with_known_values() {
     // 90° about z maps x to y: rows (0,-1,0), (1,0,0), (0,0,1).
     let r = cpu::axis_angle_to_matrix([0.0, 0.0, std::f64::consts::FRAC_PI_2]);

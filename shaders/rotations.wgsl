@@ -72,3 +72,41 @@ fn matrix_to_rot6d(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
     if (i >= p.n) { return; }
     for (var k = 0u; k < 6u; k++) { out[6u * i + k] = src[9u * i + k]; }
 }
+
+// Matrix → axis-angle through a unit quaternion (Shepperd's method: divide by the largest of
+// the four candidates, so angles near 0 and near π stay accurate), then θ = 2·atan2(|v|, w)
+// with w ≥ 0, axis = v / |v|. Zero rotation → zero vector.
+@compute @workgroup_size(64)
+fn matrix_to_axis_angle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let i = index(wg, nwg, lid);
+    if (i >= p.n) { return; }
+    let o = i * 9u;
+    let m00 = src[o]; let m01 = src[o + 1u]; let m02 = src[o + 2u];
+    let m10 = src[o + 3u]; let m11 = src[o + 4u]; let m12 = src[o + 5u];
+    let m20 = src[o + 6u]; let m21 = src[o + 7u]; let m22 = src[o + 8u];
+    let tr = m00 + m11 + m22;
+    var q: vec4<f32>;   // (w, x, y, z)
+    if (tr >= m00 && tr >= m11 && tr >= m22) {
+        let s = 2.0 * sqrt(max(1.0 + tr, 1e-30));
+        q = vec4<f32>(0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s);
+    } else if (m00 >= m11 && m00 >= m22) {
+        let s = 2.0 * sqrt(max(1.0 + m00 - m11 - m22, 1e-30));
+        q = vec4<f32>((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s);
+    } else if (m11 >= m22) {
+        let s = 2.0 * sqrt(max(1.0 + m11 - m00 - m22, 1e-30));
+        q = vec4<f32>((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s);
+    } else {
+        let s = 2.0 * sqrt(max(1.0 + m22 - m00 - m11, 1e-30));
+        q = vec4<f32>((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s);
+    }
+    if (q.x < 0.0) { q = -q; }
+    let v = q.yzw;
+    let sin_half = length(v);
+    let theta = 2.0 * atan2(sin_half, q.x);
+    // θ / sin(θ/2) → 2 as θ → 0.
+    let scale = select(theta / sin_half, 2.0, sin_half < 1e-7);
+    out[3u * i] = v.x * scale;
+    out[3u * i + 1u] = v.y * scale;
+    out[3u * i + 2u] = v.z * scale;
+}

@@ -55,6 +55,11 @@ pub fn rot6d_to_matrix(plan: &mut PlanBuilder, d6: Value, out: Value) -> Result<
     convert(plan, "rot6d_to_matrix", d6, 6, out, 9)
 }
 
+/// `m` [..., 3, 3] → `out` [..., 3] axis-angle (angle in [0, π]).
+pub fn matrix_to_axis_angle(plan: &mut PlanBuilder, m: Value, out: Value) -> Result<()> {
+    convert(plan, "matrix_to_axis_angle", m, 9, out, 3)
+}
+
 /// `m` [..., 3, 3] → `out` [..., 6] (the first two rows).
 pub fn matrix_to_rot6d(plan: &mut PlanBuilder, m: Value, out: Value) -> Result<()> {
     convert(plan, "matrix_to_rot6d", m, 9, out, 6)
@@ -108,6 +113,36 @@ pub mod cpu {
     /// PyTorch3D `matrix_to_rotation_6d`: the first two rows.
     pub fn matrix_to_rot6d(m: [f64; 9]) -> [f64; 6] {
         [m[0], m[1], m[2], m[3], m[4], m[5]]
+    }
+
+    /// Matrix → axis-angle (angle in [0, π]) via Shepperd's quaternion.
+    pub fn matrix_to_axis_angle(m: [f64; 9]) -> [f64; 3] {
+        let [m00, m01, m02, m10, m11, m12, m20, m21, m22] = m;
+        let tr = m00 + m11 + m22;
+        let mut q = if tr >= m00 && tr >= m11 && tr >= m22 {
+            let s = 2.0 * (1.0 + tr).max(1e-300).sqrt();
+            [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+        } else if m00 >= m11 && m00 >= m22 {
+            let s = 2.0 * (1.0 + m00 - m11 - m22).max(1e-300).sqrt();
+            [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+        } else if m11 >= m22 {
+            let s = 2.0 * (1.0 + m11 - m00 - m22).max(1e-300).sqrt();
+            [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
+        } else {
+            let s = 2.0 * (1.0 + m22 - m00 - m11).max(1e-300).sqrt();
+            [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
+        };
+        if q[0] < 0.0 {
+            q = q.map(|x| -x);
+        }
+        let sin_half = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        let theta = 2.0 * sin_half.atan2(q[0]);
+        let scale = if sin_half < 1e-15 {
+            2.0
+        } else {
+            theta / sin_half
+        };
+        [q[1] * scale, q[2] * scale, q[3] * scale]
     }
 
     /// Row-major product of 3×3 matrices.
