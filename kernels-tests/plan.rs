@@ -95,3 +95,11 @@ fn plan_without_adapter_name_match_reports_the_adapters() {
         "{e}"
     );
 }
+
+#[test]
+fn no_adapter_tells_a_linux_user_what_to_install() {
+    let e = Gpu::with_backends(Some(wgpu::Backends::empty()), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("mesa-vulkan-drivers"), "{e}");
+}

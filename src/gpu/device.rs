@@ -52,11 +52,20 @@ impl Gpu {
 
     /// Like [`Gpu::new`], choosing the first adapter whose name contains `name` (case-insensitive).
     pub fn with_adapter_name(name: Option<&str>) -> Result<Gpu> {
+        Self::with_backends(None, name)
+    }
+
+    /// Like [`Gpu::with_adapter_name`], searching only `backends` when given (instead of
+    /// `WGPU_BACKEND`, or Vulkan/Metal/DX12 when that is unset).
+    pub fn with_backends(backends: Option<wgpu::Backends>, name: Option<&str>) -> Result<Gpu> {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         // Compute needs Vulkan, Metal or DX12; without WGPU_BACKEND, skip probing GL (which
         // only adds noise from EGL/Wayland on headless machines).
         if std::env::var_os("WGPU_BACKEND").is_none() {
             desc.backends = wgpu::Backends::PRIMARY;
+        }
+        if let Some(b) = backends {
+            desc.backends = b;
         }
         let instance = wgpu::Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
