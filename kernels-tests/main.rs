@@ -14,6 +14,8 @@ mod linear;
 mod mano;
 mod matmul;
 mod nn;
+mod object;
+mod object_pose;
 mod patch_embed;
 mod plan;
 mod resize;

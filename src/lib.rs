@@ -11,6 +11,7 @@ pub mod io;
 pub mod kernels;
 pub mod metrics;
 pub mod nn;
+pub mod object;
 
 pub use error::{Error, Result};
 pub use gpu::{DType, Gpu, Plan, PlanBuilder, Tensor};

@@ -17,6 +17,7 @@ pub mod layout;
 pub mod linear;
 pub mod mano;
 pub mod matmul;
+pub mod object_pose;
 pub mod patch_embed;
 pub mod resize;
 pub mod rotations;
@@ -35,6 +36,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
     ("mano", mano::SOURCE),
     ("matmul", matmul::SOURCE),
+    ("object_pose", object_pose::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("resize", resize::SOURCE),
     ("rotations", rotations::SOURCE),
