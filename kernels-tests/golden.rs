@@ -25,6 +25,7 @@ fn run_case(kind: &str, store: &WeightStore) -> Outcome {
         "mano" => Some(mano_case(store).map_err(|e| e.to_string())),
         "pytorch3d_rotations" => Some(rotations_case(store).map_err(|e| e.to_string())),
         "subdivide" => Some(subdivide_case(store).map_err(|e| e.to_string())),
+        "dinov2" => Some(dinov2_case(store).map_err(|e| e.to_string())),
         _ => None,
     }
 }
@@ -225,6 +226,27 @@ fn subdivide_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
         ("cpu vertices".into(), rel_err(&cpu_verts, &ev)),
         ("faces (exact)".into(), face_err),
     ])
+}
+
+fn dinov2_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::hopformer::dinov2::{Dinov2, Dinov2Config};
+    let config: Dinov2Config = serde_json::from_str(store.metadata("config").unwrap_or("{}"))
+        .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
+    let (px, ps) = input(store, "pixel_values")?;
+    let g = gpu();
+    let mut loader = Loader::new(g, store, "weights.");
+    let model = Dinov2::load(&mut loader, "", &config)?;
+    loader.finish("")?;
+    let t = g.upload("pixel_values", &ps, &px)?;
+    let mut plan = PlanBuilder::new(g);
+    let pv = plan.external(&t);
+    let y = model.forward(&mut plan, pv)?;
+    plan.keep(y);
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let got = g.download(plan.output(y).expect("kept"))?;
+    let want = store.f32("expected.last_hidden_state", None)?;
+    Ok(vec![("gpu".into(), rel_err(&got, &want))])
 }
 
 #[test]

@@ -62,3 +62,43 @@ fn gpu_matches_twin_up_and_down() {
         );
     }
 }
+
+#[test]
+fn antialiased_path_matches_twin_and_keeps_constants() {
+    let mut rng = Rng::new(62);
+    for &(hi, wi, ho, wo, c) in &[
+        (3usize, 3usize, 4usize, 3usize, 5usize),
+        (37, 37, 16, 16, 7),
+        (4, 4, 33, 7, 3),
+        (1, 1, 2, 2, 1),
+    ] {
+        let mut d = ResizeDesc::to_size(hi, wi, ho, wo, c);
+        d.antialias = true;
+        let src = rng.vec(hi * wi * c, 1.0);
+        let ts = upload("grid", &[hi, wi, c], &src);
+        let out = poisoned("out", &[ho, wo, c]);
+        let got = run_one(&out, |p, o| {
+            let sv = p.external(&ts);
+            resize::bicubic(p, &d, sv, o)
+        });
+        assert_close(
+            &format!("bicubic aa {hi}x{wi}->{ho}x{wo}x{c}"),
+            &got,
+            &cpu::bicubic(&d, &src),
+            1e-5,
+        );
+        // Renormalised taps keep a constant grid constant, borders included.
+        let ones = vec![1.5f32; hi * wi * c];
+        assert_close(
+            "aa constant",
+            &cpu::bicubic(&d, &ones),
+            &vec![1.5; ho * wo * c],
+            1e-6,
+        );
+    }
+    // Same size: the a = −0.5 filter at integer offsets is 1, 0, 0 — the identity.
+    let mut d = ResizeDesc::to_size(5, 4, 5, 4, 2);
+    d.antialias = true;
+    let src = rng.vec(40, 1.0);
+    assert_close("aa identity", &cpu::bicubic(&d, &src), &src, 1e-7);
+}

@@ -49,3 +49,56 @@ fn bicubic(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     }
     out[i] = acc;
 }
+
+// torch's antialiased bicubic (`antialias=True`, the PIL-style filter): Keys cubic with
+// a = −0.5, support 2 (times the scale when downsampling), taps truncated at the border and
+// the weights renormalised — unlike the plain path, which clamps taps and uses a = −0.75.
+fn aa_filter(x: f32) -> f32 {
+    let ax = abs(x);
+    let a = -0.5;
+    if (ax < 1.0) { return ((a + 2.0) * ax - (a + 3.0)) * ax * ax + 1.0; }
+    if (ax < 2.0) { return ((a * ax - 5.0 * a) * ax + 8.0 * a) * ax - 4.0 * a; }
+    return 0.0;
+}
+
+// Window [first, first + count) and the filter's argument scale of output index i.
+fn aa_window(scale: f32, i: u32, size: u32) -> vec3<f32> {
+    let support = select(2.0, 2.0 * scale, scale >= 1.0);
+    let center = scale * (f32(i) + 0.5);
+    let first = max(i32(center - support + 0.5), 0);
+    let last = min(i32(center + support + 0.5), i32(size));
+    return vec3<f32>(f32(first), f32(max(last - first, 0)), center);
+}
+
+@compute @workgroup_size(256)
+fn bicubic_aa(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let i = (wg.y * nwg.x + wg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    let c = i % p.channels;
+    let ox = (i / p.channels) % p.w_out;
+    let oy = i / (p.channels * p.w_out);
+    let wy = aa_window(p.scale_h, oy, p.h_in);
+    let wx = aa_window(p.scale_w, ox, p.w_in);
+    let inv_y = select(1.0, 1.0 / p.scale_h, p.scale_h >= 1.0);
+    let inv_x = select(1.0, 1.0 / p.scale_w, p.scale_w >= 1.0);
+    var acc = 0.0;
+    var sum_y = 0.0;
+    var sum_x = 0.0;
+    for (var jx = 0u; jx < u32(wx.y); jx++) {
+        sum_x += aa_filter((f32(jx) + wx.x - wx.z + 0.5) * inv_x);
+    }
+    for (var jy = 0u; jy < u32(wy.y); jy++) {
+        let fy = aa_filter((f32(jy) + wy.x - wy.z + 0.5) * inv_y);
+        sum_y += fy;
+        let yy = u32(wy.x) + jy;
+        var row = 0.0;
+        for (var jx = 0u; jx < u32(wx.y); jx++) {
+            let fx = aa_filter((f32(jx) + wx.x - wx.z + 0.5) * inv_x);
+            row += fx * src[(yy * p.w_in + u32(wx.x) + jx) * p.channels + c];
+        }
+        acc += fy * row;
+    }
+    let norm = sum_y * sum_x;
+    out[i] = select(acc, acc / norm, norm != 0.0);
+}

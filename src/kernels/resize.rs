@@ -8,11 +8,18 @@ use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 /// `shaders/resize.wgsl`.
 pub const SOURCE: &str = include_str!("../../shaders/resize.wgsl");
 
+const BINDINGS: &[Access] = &[Access::Uniform, Access::ReadWrite, Access::Read];
 const SPEC: KernelSpec = KernelSpec {
     family: "resize",
     source: SOURCE,
     entry: "bicubic",
-    bindings: &[Access::Uniform, Access::ReadWrite, Access::Read],
+    bindings: BINDINGS,
+};
+const SPEC_AA: KernelSpec = KernelSpec {
+    family: "resize",
+    source: SOURCE,
+    entry: "bicubic_aa",
+    bindings: BINDINGS,
 };
 
 /// How output coordinates map to input coordinates: `src = (dst + 0.5) · scale − 0.5`.
@@ -27,6 +34,8 @@ pub struct ResizeDesc {
     pub channels: usize,
     pub scale_h: f32,
     pub scale_w: f32,
+    /// torch's `antialias=True` path (a = −0.5, truncated and renormalised taps).
+    pub antialias: bool,
 }
 
 impl ResizeDesc {
@@ -46,6 +55,7 @@ impl ResizeDesc {
             channels,
             scale_h: h_in as f32 / h_out as f32,
             scale_w: w_in as f32 / w_out as f32,
+            antialias: false,
         }
     }
 }
@@ -74,7 +84,13 @@ pub fn bicubic(plan: &mut PlanBuilder, d: &ResizeDesc, src: Value, out: Value) -
         d.scale_w.to_bits(),
     ]);
     let g = grid(plan, n, 256)?;
-    plan.dispatch(&SPEC, &[], &p, &[out, src], g)
+    plan.dispatch(
+        if d.antialias { &SPEC_AA } else { &SPEC },
+        &[],
+        &p,
+        &[out, src],
+        g,
+    )
 }
 
 /// CPU twin (f64).
@@ -94,8 +110,62 @@ pub mod cpu {
         (f as i64, [c2(t + 1.0), c1(t), c1(1.0 - t), c2(2.0 - t)])
     }
 
-    /// Bicubic resize of `src` [h_in, w_in, C].
+    /// torch's antialias window: (first tap, weights normalised to sum 1) for output `i`.
+    fn aa_taps(scale: f64, i: usize, size: usize) -> (usize, Vec<f64>) {
+        let filter = |x: f64| {
+            let (a, ax) = (-0.5, x.abs());
+            if ax < 1.0 {
+                ((a + 2.0) * ax - (a + 3.0)) * ax * ax + 1.0
+            } else if ax < 2.0 {
+                ((a * ax - 5.0 * a) * ax + 8.0 * a) * ax - 4.0 * a
+            } else {
+                0.0
+            }
+        };
+        let support = if scale >= 1.0 { 2.0 * scale } else { 2.0 };
+        let inv = if scale >= 1.0 { 1.0 / scale } else { 1.0 };
+        let center = scale * (i as f64 + 0.5);
+        let first = ((center - support + 0.5) as i64).max(0) as usize;
+        let last = ((center + support + 0.5) as i64)
+            .min(size as i64)
+            .max(first as i64) as usize;
+        let w: Vec<f64> = (first..last)
+            .map(|j| filter((j as f64 - center + 0.5) * inv))
+            .collect();
+        let total: f64 = w.iter().sum();
+        (
+            first,
+            if total != 0.0 {
+                w.iter().map(|x| x / total).collect()
+            } else {
+                w
+            },
+        )
+    }
+
+    /// Bicubic resize of `src` [h_in, w_in, C] (either path, per `d.antialias`).
     pub fn bicubic(d: &ResizeDesc, src: &[f32]) -> Vec<f32> {
+        if d.antialias {
+            let mut out = vec![0.0; d.h_out * d.w_out * d.channels];
+            for oy in 0..d.h_out {
+                let (y0, wy) = aa_taps(d.scale_h as f64, oy, d.h_in);
+                for ox in 0..d.w_out {
+                    let (x0, wx) = aa_taps(d.scale_w as f64, ox, d.w_in);
+                    for c in 0..d.channels {
+                        let mut acc = 0.0;
+                        for (a, wya) in wy.iter().enumerate() {
+                            for (b, wxb) in wx.iter().enumerate() {
+                                acc += wya
+                                    * wxb
+                                    * src[((y0 + a) * d.w_in + x0 + b) * d.channels + c] as f64;
+                            }
+                        }
+                        out[(oy * d.w_out + ox) * d.channels + c] = acc as f32;
+                    }
+                }
+            }
+            return out;
+        }
         let mut out = vec![0.0; d.h_out * d.w_out * d.channels];
         for oy in 0..d.h_out {
             let (iy, wy) = taps(d.scale_h as f64 * (oy as f64 + 0.5) - 0.5);

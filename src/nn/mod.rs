@@ -4,6 +4,7 @@
 pub mod attention;
 pub mod decoder;
 pub mod layers;
+pub mod vit;
 pub mod weights;
 
 pub use attention::{AttentionKind, MultiHeadAttention};
