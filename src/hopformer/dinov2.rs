@@ -73,7 +73,7 @@ impl Dinov2Config {
     pub fn ffn_hidden(&self) -> usize {
         let h = (self.hidden_size as f64 * self.mlp_ratio) as usize;
         if self.use_swiglu_ffn {
-            ((h * 2 / 3) + 7) / 8 * 8
+            (h * 2 / 3).div_ceil(8) * 8
         } else {
             h
         }
@@ -265,7 +265,7 @@ impl Dinov2 {
             plan.external(&self.patch_weight),
             plan.external(&self.patch_bias),
         );
-        patch_embed::patch_embed(plan, pixels, pw, Some(pb), c.patch_size, patches)?;
+        patch_embed::patch_embed(plan, pixels, pw, Some(pb), c.patch_size, 0, patches)?;
         // Position embeddings for this grid: the checkpoint's g × g grid, bicubically resized
         // when the grid differs to `size=(gh, gw)`. transformers' `Dinov2Model` does it without
         // antialias, `Dinov2WithRegistersModel` with it (checked against both golden cases).

@@ -2,3 +2,4 @@
 //! head and its outputs. In progress: the DINOv2 backbone is here.
 
 pub mod dinov2;
+pub mod head;

@@ -1,4 +1,5 @@
 //! Files and pictures: meshes as OBJ, shaded renders and overlays as PNG.
 
+pub mod image;
 pub mod obj;
 pub mod overlay;

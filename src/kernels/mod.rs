@@ -19,6 +19,7 @@ pub mod mano;
 pub mod matmul;
 pub mod object_pose;
 pub mod patch_embed;
+pub mod preprocess;
 pub mod resize;
 pub mod rotations;
 pub mod softmax;
@@ -38,6 +39,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
+    ("preprocess", preprocess::SOURCE),
     ("resize", resize::SOURCE),
     ("rotations", rotations::SOURCE),
     ("softmax", softmax::SOURCE),

@@ -99,6 +99,18 @@ impl MultiHeadAttention {
         })
     }
 
+    /// Self-attention from an already packed input projection `qkv` ([3D, D]: q | k | v rows,
+    /// e.g. timm's `attn.qkv`) and the output projection (timm's `attn.proj`). The caller
+    /// checks that `heads` divides `dim` and the head dim is supported.
+    pub fn from_packed(dim: usize, heads: usize, qkv: Linear, out_proj: Linear) -> Self {
+        MultiHeadAttention {
+            dim,
+            heads,
+            proj: Projection::Packed(qkv),
+            out_proj,
+        }
+    }
+
     /// From separate projections `{q}weight`, `{k}weight`, `{v}weight` (+ biases when `bias`)
     /// and the output projection `{out}weight`/`bias` — e.g. the model hub's DINOv2 names.
     /// Self-attention packs them into one matmul.

@@ -1,0 +1,69 @@
+// HOPformer's input pre-processing: crop an RGB8 image, resample it bilinearly to the network's
+// input size, scale to [0, 1] and normalise per channel, channels-first.
+//   src (x) = x0 + (ox + 0.5) · crop_w / out_w − 0.5          (same for y)
+//   v       = bilinear tap of the image at (src x, src y); taps outside the image read 0
+//   out[c, oy, ox] = (v / 255 − mean[c]) / std[c]
+// The image is one u32 word per pixel, R in the low byte, then G, then B.
+//
+// The source coordinate is never formed as one f32: at x ≈ 256 its rounding alone (~1.5e-5 px)
+// would move the bilinear weights by as much. The host splits it instead into an exact integer
+// part and small fractions, see `src/kernels/preprocess.rs` (`Axis`):
+//   src = a_int + a_frac + k · s_hi + k · s_lo,   k = o + 0.5,
+// where k · s_hi is exact in f32 (s_hi is on a grid fine enough for every k of the output),
+// and only the fractional remainder — of magnitude about 1 — is rounded.
+
+struct Params {
+    w: u32, h: u32, out_w: u32, out_h: u32,
+    n: u32, ax_int: i32, ay_int: i32, _pad: u32,
+    ax_frac: f32, ay_frac: f32, sx_hi: f32, sx_lo: f32,
+    sy_hi: f32, sy_lo: f32, mean_r: f32, mean_g: f32,
+    mean_b: f32, std_r: f32, std_g: f32, std_b: f32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read_write> out: array<f32>;
+@group(0) @binding(2) var<storage, read> img: array<u32>;
+
+// Integer tap index and weight of the upper tap along one axis.
+struct Tap { i: i32, t: f32 }
+
+fn tap(o: u32, a_int: i32, a_frac: f32, s_hi: f32, s_lo: f32) -> Tap {
+    let k = f32(o) + 0.5;
+    let q = k * s_hi;               // exact (see above)
+    let qi = floor(q);
+    let f = a_frac + (q - qi) + k * s_lo;   // q − qi is exact; f is in [0, 2 + small)
+    let fl = floor(f);
+    return Tap(a_int + i32(qi) + i32(fl), f - fl);
+}
+
+// The pixel word at (x, y), or 0 (black) outside the image.
+fn pixel(x: i32, y: i32) -> u32 {
+    if (x < 0 || y < 0 || x >= i32(p.w) || y >= i32(p.h)) { return 0u; }
+    return img[u32(y) * p.w + u32(x)];
+}
+
+fn rgb(word: u32) -> vec3<f32> {
+    return vec3<f32>(f32(word & 0xffu), f32((word >> 8u) & 0xffu), f32((word >> 16u) & 0xffu));
+}
+
+@compute @workgroup_size(256)
+fn crop_resize_normalize(@builtin(workgroup_id) wg: vec3<u32>,
+                         @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let i = (wg.y * nwg.x + wg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    let ox = i % p.out_w;
+    let oy = i / p.out_w;
+    let tx = tap(ox, p.ax_int, p.ax_frac, p.sx_hi, p.sx_lo);
+    let ty = tap(oy, p.ay_int, p.ay_frac, p.sy_hi, p.sy_lo);
+    let top = mix(rgb(pixel(tx.i, ty.i)), rgb(pixel(tx.i + 1, ty.i)), tx.t);
+    let bot = mix(rgb(pixel(tx.i, ty.i + 1)), rgb(pixel(tx.i + 1, ty.i + 1)), tx.t);
+    let v = mix(top, bot, ty.t);
+    let mean = vec3<f32>(p.mean_r, p.mean_g, p.mean_b);
+    let sd = vec3<f32>(p.std_r, p.std_g, p.std_b);
+    let o = (v / 255.0 - mean) / sd;
+    // Channels-first [3, out_h, out_w]: one plane per channel.
+    out[i] = o.x;
+    out[p.n + i] = o.y;
+    out[2u * p.n + i] = o.z;
+}
