@@ -246,7 +246,18 @@ fn dinov2_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
     plan.run(g)?;
     let got = g.download(plan.output(y).expect("kept"))?;
     let want = store.f32("expected.last_hidden_state", None)?;
-    Ok(vec![("gpu".into(), rel_err(&got, &want))])
+    let mut errs = vec![("gpu".into(), rel_err(&got, &want))];
+    // The CPU twin reads the model hub's names (the v5-named case is GPU-only).
+    if store
+        .get("weights.encoder.layer.0.attention.attention.query.weight")
+        .is_some()
+    {
+        let cpu = hopgpu::hopformer::dinov2::cpu_forward(
+            store, "weights.", &config, &px, ps[0], ps[2], ps[3],
+        )?;
+        errs.push(("cpu".into(), rel_err(&cpu, &want)));
+    }
+    Ok(errs)
 }
 
 #[test]

@@ -101,3 +101,118 @@ fn head_matches_its_twin_with_one_and_two_layer_aggregation() {
         );
     }
 }
+
+#[test]
+fn tiny_hopformer_gpu_forward_is_one_submit_and_matches_the_cpu_twin() {
+    use hopgpu::gpu::{DType, Gpu};
+    use hopgpu::hand::{synthetic_hand, Side};
+    use hopgpu::hopformer::model::{cpu_forward, Hopformer, HopformerConfig};
+    use hopgpu::hopformer::weights::random_checkpoint;
+    use hopgpu::object::TemplatePool;
+    let gpu = Gpu::new().unwrap(); // own device: exact submit count
+    let c = HopformerConfig::tiny();
+    let bytes = random_checkpoint(&c, DType::F32, 7).unwrap();
+    let store = WeightStore::from_bytes("tiny random", &bytes).unwrap();
+    let (right, left) = (synthetic_hand(Side::Right), synthetic_hand(Side::Left));
+    let pool = TemplatePool::procedural().unwrap();
+    let model = Hopformer::load(&gpu, &store, None, [&right, &left], &pool).unwrap();
+    let (w, h) = (96usize, 80usize);
+    let mut rng = Rng::new(172);
+    let rgb: Vec<u8> = (0..w * h * 3)
+        .map(|_| (rng.next_u64() % 256) as u8)
+        .collect();
+    let img = image::RgbImage::from_raw(w as u32, h as u32, rgb.clone()).unwrap();
+    let crop = (10.0, 4.0, 70.0);
+    let plan = model.plan(&gpu, w, h, crop).unwrap();
+    plan.set_image(&gpu, &img).unwrap();
+    let before = gpu.submit_count();
+    plan.plan.run(&gpu).unwrap();
+    assert_eq!(gpu.submit_count() - before, 1, "one forward = one submit");
+    let want = cpu_forward(&store, &c, [&right, &left], &pool, &rgb, w, h, crop).unwrap();
+    let v = &plan.values;
+    for (i, (val, want)) in v.head.tokens.iter().zip(&want.head).enumerate() {
+        assert_close(
+            &format!("head output {i}"),
+            &plan.read(&gpu, *val).unwrap(),
+            want,
+            1e-4,
+        );
+    }
+    assert_close(
+        "class probabilities",
+        &plan.read(&gpu, v.class_probs).unwrap(),
+        &want.class_probs,
+        1e-4,
+    );
+    for side in 0..2 {
+        assert_close(
+            &format!("hand {side} vertices"),
+            &plan.read(&gpu, v.hand_vertices[side]).unwrap(),
+            &want.hand_vertices[side],
+            1e-4,
+        );
+        assert_close(
+            &format!("hand {side} keypoints"),
+            &plan.read(&gpu, v.hand_keypoints[side]).unwrap(),
+            &want.hand_keypoints[side],
+            1e-4,
+        );
+    }
+    for (k, (val, want)) in v
+        .object_vertices
+        .iter()
+        .zip(&want.object_vertices)
+        .enumerate()
+    {
+        assert_close(
+            &format!("object {k} vertices"),
+            &plan.read(&gpu, *val).unwrap(),
+            want,
+            1e-4,
+        );
+    }
+    println!(
+        "tiny HOPformer: {} dispatches, {} bytes of plan memory",
+        plan.plan.dispatch_count(),
+        plan.plan.peak_bytes()
+    );
+}
+
+#[test]
+fn checkpoints_from_the_spec_load_cleanly_and_problems_are_named() {
+    use hopgpu::gpu::{DType, Gpu};
+    use hopgpu::hand::{synthetic_hand, Side};
+    use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+    use hopgpu::hopformer::weights::{random_checkpoint, size_of};
+    use hopgpu::object::TemplatePool;
+    let c = HopformerConfig::tiny();
+    let (right, left) = (synthetic_hand(Side::Right), synthetic_hand(Side::Left));
+    let pool = TemplatePool::procedural().unwrap();
+    for dtype in [DType::F16, DType::BF16] {
+        let bytes = random_checkpoint(&c, dtype, 3).unwrap();
+        let store = WeightStore::from_bytes("tiny", &bytes).unwrap();
+        assert!(
+            Hopformer::load(gpu(), &store, None, [&right, &left], &pool).is_ok(),
+            "{dtype:?} checkpoint"
+        );
+    }
+    // A checkpoint for another config: every mismatch named.
+    let mut other = c.clone();
+    other.head.width = 40;
+    let bytes = random_checkpoint(&other, DType::F32, 3).unwrap();
+    let store = WeightStore::from_bytes("wrong.safetensors", &bytes).unwrap();
+    let e = Hopformer::load(gpu(), &store, Some(&c), [&right, &left], &pool)
+        .err()
+        .expect("mismatch")
+        .to_string();
+    assert!(
+        e.contains("wrong.safetensors")
+            && e.contains("head.w_o.weight` has shape [40, 48], expected [32, 48]"),
+        "{e}"
+    );
+    // The full config's size: the paper's 1.83 B parameters are of the same order.
+    let (params, bytes_f16) = size_of(&HopformerConfig::full(), DType::F16);
+    println!("full HOPformer: {params} parameters, {bytes_f16} bytes at f16");
+    assert!(params > 1_500_000_000 && params < 2_200_000_000, "{params}");
+    let _ = Gpu::new; // keep the import used on every platform
+}

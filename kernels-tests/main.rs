@@ -5,6 +5,7 @@ mod common;
 
 mod activation;
 mod attention;
+mod camera;
 mod elementwise;
 mod golden;
 mod hand;
@@ -25,3 +26,4 @@ mod rotations;
 mod shaders;
 mod softmax;
 mod subdivide;
+mod wilor;

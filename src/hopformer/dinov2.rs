@@ -8,7 +8,7 @@
 //! fused as `mlp.weights_in` = [gate; up], `mlp.weights_out`) and the names transformers ≥ 5
 //! saves (`attention.q_proj/k_proj/v_proj/o_proj`, `mlp.gate_proj/up_proj/down_proj`).
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::gpu::{PlanBuilder, Tensor, Value};
@@ -21,7 +21,7 @@ use crate::nn::weights::{concat_rows, Loader};
 use crate::nn::{LayerNorm, Linear, Mlp, MultiHeadAttention};
 
 /// The `config.json` keys that matter (transformers' names).
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Dinov2Config {
     pub hidden_size: usize,
     pub num_hidden_layers: usize,
@@ -77,6 +77,69 @@ impl Dinov2Config {
         } else {
             h
         }
+    }
+
+    /// Every tensor under the model's prefix, `(name, shape)`, in the model hub's names.
+    pub fn tensor_specs(&self) -> Vec<(String, Vec<usize>)> {
+        let (d, p, g, h) = (
+            self.hidden_size,
+            self.patch_size,
+            self.native_grid(),
+            self.ffn_hidden(),
+        );
+        let mut v: Vec<(String, Vec<usize>)> = vec![
+            ("embeddings.cls_token".into(), vec![1, 1, d]),
+            ("embeddings.mask_token".into(), vec![1, d]),
+            (
+                "embeddings.position_embeddings".into(),
+                vec![1, 1 + g * g, d],
+            ),
+            (
+                "embeddings.patch_embeddings.projection.weight".into(),
+                vec![d, self.num_channels, p, p],
+            ),
+            (
+                "embeddings.patch_embeddings.projection.bias".into(),
+                vec![d],
+            ),
+            ("layernorm.weight".into(), vec![d]),
+            ("layernorm.bias".into(), vec![d]),
+        ];
+        if self.num_register_tokens > 0 {
+            v.push((
+                "embeddings.register_tokens".into(),
+                vec![1, self.num_register_tokens, d],
+            ));
+        }
+        for i in 0..self.num_hidden_layers {
+            let b = format!("encoder.layer.{i}.");
+            let mut lin = |n: String, o: usize, k: usize| {
+                v.push((format!("{n}.weight"), vec![o, k]));
+                v.push((format!("{n}.bias"), vec![o]));
+            };
+            for q in ["query", "key", "value"] {
+                lin(format!("{b}attention.attention.{q}"), d, d);
+            }
+            lin(format!("{b}attention.output.dense"), d, d);
+            if self.use_swiglu_ffn {
+                lin(format!("{b}mlp.weights_in"), 2 * h, d);
+                lin(format!("{b}mlp.weights_out"), d, h);
+            } else {
+                lin(format!("{b}mlp.fc1"), h, d);
+                lin(format!("{b}mlp.fc2"), d, h);
+            }
+            for n in [
+                "norm1.weight",
+                "norm1.bias",
+                "norm2.weight",
+                "norm2.bias",
+                "layer_scale1.lambda1",
+                "layer_scale2.lambda1",
+            ] {
+                v.push((format!("{b}{n}"), vec![d]));
+            }
+        }
+        v
     }
 
     /// Patches per side of the checkpoint's position-embedding grid.
@@ -349,4 +412,127 @@ impl Dinov2 {
         }
         self.norm.forward(plan, x, "dinov2.last_hidden_state")
     }
+}
+
+/// The CPU twin of [`Dinov2::forward`], composed of the kernels' twins: `pixels` [b, C, h, w]
+/// → `last_hidden_state` [b, 1 + R + N, D], weights named as in the checkpoint under `prefix`
+/// (model hub names; GELU MLP or fused SwiGLU).
+pub fn cpu_forward(
+    w: &crate::nn::WeightStore,
+    prefix: &str,
+    c: &Dinov2Config,
+    pixels: &[f32],
+    b: usize,
+    h: usize,
+    wd: usize,
+) -> Result<Vec<f32>> {
+    use crate::kernels::activation::cpu as act;
+    use crate::kernels::attention::{cpu as attn, AttentionDesc, Rows};
+    use crate::kernels::{
+        elementwise::cpu as ew, layernorm::cpu as ln, linear::cpu as lin, patch_embed::cpu as pe,
+        resize::cpu as rs,
+    };
+    let t = |n: &str| w.f32(&format!("{prefix}{n}"), None);
+    let (d, p, r) = (c.hidden_size, c.patch_size, c.num_register_tokens);
+    let patches = pe::patch_embed(
+        pixels,
+        b,
+        c.num_channels,
+        h,
+        wd,
+        p,
+        0,
+        &t("embeddings.patch_embeddings.projection.weight")?,
+        Some(&t("embeddings.patch_embeddings.projection.bias")?),
+    );
+    let (gh, gw) = (h / p, wd / p);
+    let n = gh * gw;
+    let g = c.native_grid();
+    let pos_all = t("embeddings.position_embeddings")?;
+    let pos = if (gh, gw) == (g, g) {
+        pos_all[d..].to_vec()
+    } else {
+        let mut desc = ResizeDesc::to_size(g, g, gh, gw, d);
+        desc.antialias = c.model_type == "dinov2_with_registers";
+        rs::bicubic(&desc, &pos_all[d..])
+    };
+    let cls = t("embeddings.cls_token")?;
+    let regs = if r > 0 {
+        t("embeddings.register_tokens")?
+    } else {
+        vec![]
+    };
+    let tt = 1 + r + n;
+    let mut x = Vec::with_capacity(b * tt * d);
+    for bi in 0..b {
+        x.extend((0..d).map(|i| cls[i] + pos_all[i]));
+        x.extend_from_slice(&regs);
+        x.extend((0..n * d).map(|i| patches[bi * n * d + i] + pos[i]));
+    }
+    let linear = |x: &[f32], n: &str, k: usize| -> Result<Vec<f32>> {
+        Ok(lin::linear(
+            x,
+            &t(&format!("{n}.weight"))?,
+            Some(&t(&format!("{n}.bias"))?),
+            k,
+        ))
+    };
+    let hidden = c.ffn_hidden();
+    let dh = d / c.num_attention_heads;
+    for i in 0..c.num_hidden_layers {
+        let bp = format!("encoder.layer.{i}.");
+        let hn = ln::layernorm(
+            &x,
+            &t(&format!("{bp}norm1.weight"))?,
+            &t(&format!("{bp}norm1.bias"))?,
+            c.layer_norm_eps,
+        );
+        let q = linear(&hn, &format!("{bp}attention.attention.query"), d)?;
+        let k = linear(&hn, &format!("{bp}attention.attention.key"), d)?;
+        let v = linear(&hn, &format!("{bp}attention.attention.value"), d)?;
+        let desc = AttentionDesc {
+            batch: b,
+            t: tt,
+            s: tt,
+            heads: c.num_attention_heads,
+            head_dim: dh,
+            scale: 1.0 / (dh as f32).sqrt(),
+            q: Rows::packed(0, tt, d),
+            k: Rows::packed(0, tt, d),
+            v: Rows::packed(0, tt, d),
+            out: Rows::packed(0, tt, d),
+        };
+        let mut ctx = vec![0.0; b * tt * d];
+        attn::attention(&desc, &q, &k, &v, &mut ctx);
+        let a = linear(&ctx, &format!("{bp}attention.output.dense"), d)?;
+        x = ew::add_scaled(&x, &a, &t(&format!("{bp}layer_scale1.lambda1"))?);
+        let hn = ln::layernorm(
+            &x,
+            &t(&format!("{bp}norm2.weight"))?,
+            &t(&format!("{bp}norm2.bias"))?,
+            c.layer_norm_eps,
+        );
+        let f = if c.use_swiglu_ffn {
+            let gu = linear(&hn, &format!("{bp}mlp.weights_in"), d)?;
+            linear(
+                &act::swiglu(&gu, hidden),
+                &format!("{bp}mlp.weights_out"),
+                hidden,
+            )?
+        } else {
+            let a = Activation::from_name(&c.hidden_act)?;
+            linear(
+                &act::activation(a, &linear(&hn, &format!("{bp}mlp.fc1"), d)?),
+                &format!("{bp}mlp.fc2"),
+                hidden,
+            )?
+        };
+        x = ew::add_scaled(&x, &f, &t(&format!("{bp}layer_scale2.lambda1"))?);
+    }
+    Ok(ln::layernorm(
+        &x,
+        &t("layernorm.weight")?,
+        &t("layernorm.bias")?,
+        c.layer_norm_eps,
+    ))
 }

@@ -11,6 +11,7 @@ use crate::gpu::{grid_1d, PlanBuilder, Value};
 
 pub mod activation;
 pub mod attention;
+pub mod camera;
 pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
@@ -30,6 +31,7 @@ pub mod subdivide;
 pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
     ("attention", attention::SOURCE),
+    ("camera", camera::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
     ("layout", layout::SOURCE),

@@ -1,0 +1,535 @@
+//! The whole HOPformer: an RGB image and a hand–object crop → both hands' MANO meshes and
+//! keypoints, the object's class probabilities, rotation, translation and articulation, and the
+//! posed template of every class — one plan, one submit.
+//!
+//! Pipeline: packed RGB8 image → (GPU) crop, resize, ImageNet-normalise twice: the object view
+//! (`object_input`², DINOv2) and the hand view (`hand.img_h × hand.img_h` square, its central
+//! `img_w` columns, WiLoR) → backbones → head → 6D → rotations, weak-perspective cameras →
+//! translations (focal `focal_length`, crop size `object_input`) → MANO (right, left) → every
+//! template posed → 2D projections into the image.
+
+use serde::{Deserialize, Serialize};
+
+use super::dinov2::{Dinov2, Dinov2Config};
+use super::head::{HeadConfig, HeadOutputs, HopformerHead, TOKEN_HEADS};
+use super::wilor::{WilorVit, WilorVitConfig};
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
+use crate::hand::{HandPose, ManoInputs, ManoLayer, ManoModel};
+use crate::kernels::layout::{self, Block, CopyDesc};
+use crate::kernels::preprocess::{self, CropDesc};
+use crate::kernels::{camera, softmax};
+use crate::nn::{Loader, WeightStore};
+use crate::object::pose::{ObjectPoseInputs, ObjectPoser, ObjectRotation};
+use crate::object::TemplatePool;
+
+/// A HOPformer configuration (stored as JSON in the checkpoint's `config` metadata).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct HopformerConfig {
+    /// `tiny`, `full`, or a user name.
+    pub name: String,
+    pub object_backbone: Dinov2Config,
+    pub hand_backbone: WilorVitConfig,
+    pub head: HeadConfig,
+    /// Object view size in pixels (224 → 16 × 16 patch tokens for DINOv2/14).
+    pub object_input: usize,
+    /// Focal length of the weak-perspective cameras (5000 EPIC-Contact, 1000 ARCTIC).
+    pub focal_length: f32,
+    /// Class index → template category name.
+    pub classes: Vec<String>,
+}
+
+impl HopformerConfig {
+    /// Checks that the parts fit together; names the mismatch.
+    pub fn validate(&self) -> Result<()> {
+        let o = &self.object_backbone;
+        let grid = self.object_input / o.patch_size;
+        let mut p = Vec::new();
+        if self.head.object_dim != o.hidden_size {
+            p.push(format!(
+                "head.object_dim {} ≠ object_backbone.hidden_size {}",
+                self.head.object_dim, o.hidden_size
+            ));
+        }
+        if self.head.object_tokens != grid * grid {
+            p.push(format!(
+                "head.object_tokens {} ≠ ({} / {})² = {}",
+                self.head.object_tokens,
+                self.object_input,
+                o.patch_size,
+                grid * grid
+            ));
+        }
+        if self.head.hand_dim != self.hand_backbone.dim {
+            p.push(format!(
+                "head.hand_dim {} ≠ hand_backbone.dim {}",
+                self.head.hand_dim, self.hand_backbone.dim
+            ));
+        }
+        if self.head.num_classes != self.classes.len() {
+            p.push(format!(
+                "head.num_classes {} ≠ {} class names",
+                self.head.num_classes,
+                self.classes.len()
+            ));
+        }
+        if self.hand_backbone.img_w > self.hand_backbone.img_h {
+            p.push("hand_backbone.img_w must not exceed img_h (the view is the central columns of a square crop)".into());
+        }
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Invalid(format!(
+                "HOPformer config `{}`: {}",
+                self.name,
+                p.join("; ")
+            )))
+        }
+    }
+}
+
+/// The model on the device, with the hand models and the template pool it poses.
+pub struct Hopformer {
+    pub config: HopformerConfig,
+    object: Dinov2,
+    hand: WilorVit,
+    head: HopformerHead,
+    mano: [ManoLayer; 2],
+    templates: Vec<ObjectPoser>,
+    pub template_vertices: Vec<usize>,
+}
+
+/// Values of a compiled inference plan.
+#[derive(Clone, Debug)]
+pub struct InferenceValues {
+    pub head: HeadOutputs,
+    pub class_probs: Value,
+    /// Right, left: vertices [1, 778, 3], keypoints [1, 21, 3], translation [1, 3].
+    pub hand_vertices: [Value; 2],
+    pub hand_keypoints: [Value; 2],
+    pub hand_translation: [Value; 2],
+    pub object_translation: Value,
+    /// Per class: posed template vertices [1, V, 3].
+    pub object_vertices: Vec<Value>,
+    /// Image-pixel projections of the right/left hand keypoints [1, 21, 2].
+    pub hand_keypoints_2d: [Value; 2],
+}
+
+/// A compiled forward for one image size and crop; rewrite the image with
+/// [`InferencePlan::set_image`] and run again.
+pub struct InferencePlan {
+    pub plan: Plan,
+    pub values: InferenceValues,
+    image: Tensor,
+    pub width: usize,
+    pub height: usize,
+    /// The crop square in image pixels: (x0, y0, side).
+    pub crop: (f32, f32, f32),
+}
+
+impl Hopformer {
+    /// Loads a checkpoint (`object_backbone.`, `hand_backbone.`, `head.` prefixes; config in
+    /// the `config` metadata unless given) with the hand models and the template pool; every
+    /// weight problem is reported at once.
+    pub fn load(
+        gpu: &Gpu,
+        store: &WeightStore,
+        config: Option<&HopformerConfig>,
+        mano: [&ManoModel; 2],
+        pool: &TemplatePool,
+    ) -> Result<Hopformer> {
+        let config: HopformerConfig = match config {
+            Some(c) => c.clone(),
+            None => serde_json::from_str(store.metadata("config").ok_or_else(|| {
+                Error::format(
+                    store.source(),
+                    "no `config` metadata: pass the config explicitly",
+                )
+            })?)
+            .map_err(|e| Error::format(store.source(), format!("config metadata: {e}")))?,
+        };
+        config.validate()?;
+        let mut l = Loader::new(gpu, store, "");
+        let object = Dinov2::load(&mut l, "object_backbone.", &config.object_backbone)?;
+        let hand = WilorVit::load(&mut l, "hand_backbone.", &config.hand_backbone)?;
+        let head = HopformerHead::load(&mut l, "head.", &config.head)?;
+        l.finish("")?;
+        let mut templates = Vec::new();
+        let mut template_vertices = Vec::new();
+        for name in &config.classes {
+            let cat = crate::object::Category::from_name(name);
+            let t = pool.by_category(&cat).ok_or_else(|| {
+                Error::Invalid(format!("class `{name}` has no template in the pool"))
+            })?;
+            template_vertices.push(t.mesh.vertices.len());
+            templates.push(ObjectPoser::new(gpu, t)?);
+        }
+        Ok(Hopformer {
+            config,
+            object,
+            hand,
+            head,
+            mano: [ManoLayer::new(gpu, mano[0])?, ManoLayer::new(gpu, mano[1])?],
+            templates,
+            template_vertices,
+        })
+    }
+
+    /// Compiles the forward for a `width × height` image and a square crop `(x0, y0, side)`.
+    pub fn plan(
+        &self,
+        gpu: &Gpu,
+        width: usize,
+        height: usize,
+        crop: (f32, f32, f32),
+    ) -> Result<InferencePlan> {
+        let c = &self.config;
+        let image = gpu.zeros("image (packed RGB8)", &[height * width])?;
+        let mut p = PlanBuilder::new(gpu);
+        let img = p.external(&image);
+        let (x0, y0, side) = crop;
+        // Object view: the crop square at object_input².
+        let s = c.object_input;
+        let obj_px = p.temp("object_pixels", &[1, 3, s, s])?;
+        preprocess::crop_resize_normalize(
+            &mut p,
+            &CropDesc::imagenet(width, height, [x0, y0, side, side], s, s),
+            img,
+            obj_px,
+        )?;
+        // Hand view: the crop square at img_h², keeping its central img_w columns.
+        let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
+        let cut = (hh - hw) as f32 / 2.0 * side / hh as f32;
+        let hand_px = p.temp("hand_pixels", &[1, 3, hh, hw])?;
+        preprocess::crop_resize_normalize(
+            &mut p,
+            &CropDesc::imagenet(
+                width,
+                height,
+                [x0 + cut, y0, side * hw as f32 / hh as f32, side],
+                hh,
+                hw,
+            ),
+            img,
+            hand_px,
+        )?;
+        // Backbones: DINOv2's patch tokens (after its final norm) and WiLoR's hand tokens.
+        let hidden = self.object.forward(&mut p, obj_px)?;
+        let o = &c.object_backbone;
+        let n = c.head.object_tokens;
+        let t_all = 1 + o.num_register_tokens + n;
+        let obj_tokens = p.temp("object_tokens", &[1, n, o.hidden_size])?;
+        let d = o.hidden_size;
+        layout::copy2d(
+            &mut p,
+            &CopyDesc {
+                batch: 1,
+                rows: n,
+                cols: d,
+                from: Block {
+                    off: (1 + o.num_register_tokens) * d,
+                    batch_stride: t_all * d,
+                    row_stride: d,
+                },
+                to: Block {
+                    off: 0,
+                    batch_stride: n * d,
+                    row_stride: d,
+                },
+            },
+            hidden,
+            obj_tokens,
+        )?;
+        let hand_tokens = self.hand.forward(&mut p, hand_px)?;
+        let head = self.head.forward(&mut p, obj_tokens, hand_tokens)?;
+        let class_probs = p.temp("class_probs", &[1, c.head.num_classes])?;
+        softmax::softmax(&mut p, head.class_logits, 1.0, class_probs)?;
+        let idx = |name: &str| {
+            TOKEN_HEADS
+                .iter()
+                .position(|h| h.0 == name)
+                .expect("head name")
+        };
+        let res = s as f32;
+        let mut hand_vertices = Vec::new();
+        let mut hand_keypoints = Vec::new();
+        let mut hand_translation = Vec::new();
+        let mut hand_keypoints_2d = Vec::new();
+        for (side_i, prefix) in ["right", "left"].iter().enumerate() {
+            let pose = head.tokens[idx(&format!("{prefix}_pose"))];
+            let go = p.temp(&format!("{prefix}.global_orient"), &[1, 6])?;
+            let hp = p.temp(&format!("{prefix}.hand_pose"), &[1, 90])?;
+            layout::copy2d(&mut p, &CopyDesc::flat(6), pose, go)?;
+            layout::copy2d(
+                &mut p,
+                &CopyDesc {
+                    batch: 1,
+                    rows: 1,
+                    cols: 90,
+                    from: Block {
+                        off: 6,
+                        batch_stride: 96,
+                        row_stride: 96,
+                    },
+                    to: Block {
+                        off: 0,
+                        batch_stride: 90,
+                        row_stride: 90,
+                    },
+                },
+                pose,
+                hp,
+            )?;
+            let transl = p.temp(&format!("{prefix}.translation"), &[1, 3])?;
+            camera::cam_to_translation(
+                &mut p,
+                head.tokens[idx(&format!("{prefix}_cam"))],
+                c.focal_length,
+                res,
+                transl,
+            )?;
+            let inputs = ManoInputs {
+                betas: head.tokens[idx(&format!("{prefix}_betas"))],
+                global_orient: go,
+                hand_pose: hp,
+                transl,
+            };
+            let out = self.mano[side_i].forward(&mut p, HandPose::Rot6d, true, 1, &inputs)?;
+            let kp2d = p.temp(&format!("{prefix}.keypoints_2d"), &[1, 21, 2])?;
+            // The crop camera's pixels → image pixels: u_img = x0 + u_crop · side / res.
+            let scale = side / res;
+            camera::project(
+                &mut p,
+                out.keypoints,
+                [
+                    c.focal_length * scale,
+                    c.focal_length * scale,
+                    x0 + side / 2.0,
+                    y0 + side / 2.0,
+                ],
+                kp2d,
+            )?;
+            hand_vertices.push(out.vertices);
+            hand_keypoints.push(out.keypoints);
+            hand_translation.push(transl);
+            hand_keypoints_2d.push(kp2d);
+        }
+        let object_translation = p.temp("object.translation", &[1, 3])?;
+        camera::cam_to_translation(
+            &mut p,
+            head.tokens[idx("object_cam")],
+            c.focal_length,
+            res,
+            object_translation,
+        )?;
+        let mut object_vertices = Vec::new();
+        for poser in &self.templates {
+            let x = ObjectPoseInputs {
+                rotation: head.tokens[idx("object_rot")],
+                translation: object_translation,
+                articulation: head.tokens[idx("object_articulation")],
+            };
+            object_vertices.push(
+                poser
+                    .forward(&mut p, ObjectRotation::Rot6d, 1, &x)?
+                    .vertices,
+            );
+        }
+        let arr2 = |v: Vec<Value>| -> [Value; 2] { [v[0], v[1]] };
+        let values = InferenceValues {
+            head,
+            class_probs,
+            hand_vertices: arr2(hand_vertices),
+            hand_keypoints: arr2(hand_keypoints),
+            hand_translation: arr2(hand_translation),
+            object_translation,
+            object_vertices,
+            hand_keypoints_2d: arr2(hand_keypoints_2d),
+        };
+        for v in values.all() {
+            p.keep(v);
+        }
+        Ok(InferencePlan {
+            plan: p.build()?,
+            values,
+            image,
+            width,
+            height,
+            crop,
+        })
+    }
+}
+
+impl InferenceValues {
+    fn all(&self) -> Vec<Value> {
+        let mut v: Vec<Value> = self.head.tokens.to_vec();
+        v.push(self.head.class_logits);
+        v.push(self.class_probs);
+        v.extend(self.hand_vertices);
+        v.extend(self.hand_keypoints);
+        v.extend(self.hand_translation);
+        v.push(self.object_translation);
+        v.extend(self.object_vertices.iter().copied());
+        v.extend(self.hand_keypoints_2d);
+        v
+    }
+}
+
+impl InferencePlan {
+    /// Uploads an RGB8 image of the plan's size.
+    pub fn set_image(&self, gpu: &Gpu, rgb: &image::RgbImage) -> Result<()> {
+        let (w, h) = rgb.dimensions();
+        if (w as usize, h as usize) != (self.width, self.height) {
+            return Err(Error::shape(
+                "input image",
+                format!("{}×{} pixels (the plan's size)", self.width, self.height),
+                format!("{w}×{h}"),
+            ));
+        }
+        gpu.write(&self.image, &preprocess::pack_rgb8(rgb.as_raw()))
+    }
+
+    /// Downloads a kept value.
+    pub fn read(&self, gpu: &Gpu, v: Value) -> Result<Vec<f32>> {
+        let t = self
+            .plan
+            .output(v)
+            .ok_or_else(|| Error::Invalid("value not kept by the inference plan".into()))?;
+        gpu.download(t)
+    }
+}
+
+/// Host results of the CPU twin (the same quantities the GPU plan keeps).
+#[derive(Clone, Debug)]
+pub struct HostOutputs {
+    /// Raw head outputs in [`TOKEN_HEADS`] order.
+    pub head: Vec<Vec<f32>>,
+    pub class_probs: Vec<f32>,
+    /// Right, left: [778 × 3] and [21 × 3].
+    pub hand_vertices: [Vec<f32>; 2],
+    pub hand_keypoints: [Vec<f32>; 2],
+    /// Per class: [V × 3].
+    pub object_vertices: Vec<Vec<f32>>,
+}
+
+/// The CPU twin of the whole forward ([`Hopformer::plan`] then a run), composed of every
+/// kernel's twin: `rgb` is the packed RGB8 image of `width × height`.
+#[allow(clippy::too_many_arguments)]
+pub fn cpu_forward(
+    store: &WeightStore,
+    c: &HopformerConfig,
+    mano: [&ManoModel; 2],
+    pool: &TemplatePool,
+    rgb: &[u8],
+    width: usize,
+    height: usize,
+    crop: (f32, f32, f32),
+) -> Result<HostOutputs> {
+    use crate::kernels::{
+        camera::cpu as cam, object_pose::cpu as op, object_pose::Hinge, preprocess::cpu as pre,
+        softmax::cpu as sm,
+    };
+    let (x0, y0, side) = crop;
+    let s = c.object_input;
+    let obj_px = pre::crop_resize_normalize(
+        &CropDesc::imagenet(width, height, [x0, y0, side, side], s, s),
+        rgb,
+    );
+    let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
+    let cut = (hh - hw) as f32 / 2.0 * side / hh as f32;
+    let hand_px = pre::crop_resize_normalize(
+        &CropDesc::imagenet(
+            width,
+            height,
+            [x0 + cut, y0, side * hw as f32 / hh as f32, side],
+            hh,
+            hw,
+        ),
+        rgb,
+    );
+    let o = &c.object_backbone;
+    let hidden = super::dinov2::cpu_forward(store, "object_backbone.", o, &obj_px, 1, s, s)?;
+    let n = c.head.object_tokens;
+    let first = (1 + o.num_register_tokens) * o.hidden_size;
+    let obj_tokens = hidden[first..first + n * o.hidden_size].to_vec();
+    let hand_tokens =
+        super::wilor::cpu_forward(store, "hand_backbone.", &c.hand_backbone, &hand_px, 1)?;
+    let s_hand = hand_tokens.len() / c.hand_backbone.dim;
+    let (head, logits) = super::head::cpu::forward(
+        store,
+        "head.",
+        &c.head,
+        &obj_tokens,
+        &hand_tokens,
+        1,
+        s_hand,
+    )?;
+    let class_probs = sm::softmax(&logits, c.head.num_classes, 1.0);
+    let idx = |name: &str| {
+        TOKEN_HEADS
+            .iter()
+            .position(|h| h.0 == name)
+            .expect("head name")
+    };
+    let mut hand_vertices = Vec::new();
+    let mut hand_keypoints = Vec::new();
+    for (i, prefix) in ["right", "left"].iter().enumerate() {
+        let pose = &head[idx(&format!("{prefix}_pose"))];
+        let camv = &head[idx(&format!("{prefix}_cam"))];
+        let t = cam::cam_to_translation([camv[0], camv[1], camv[2]], c.focal_length, s as f32);
+        let h = crate::hand::forward_cpu(
+            mano[i],
+            HandPose::Rot6d,
+            true,
+            &head[idx(&format!("{prefix}_betas"))],
+            &pose[..6],
+            &pose[6..96],
+            t,
+        );
+        hand_vertices.push(h.vertices.iter().map(|&x| x as f32).collect());
+        hand_keypoints.push(h.keypoints.iter().map(|&x| x as f32).collect());
+    }
+    let ocam = &head[idx("object_cam")];
+    let ot = cam::cam_to_translation([ocam[0], ocam[1], ocam[2]], c.focal_length, s as f32);
+    let d6 = &head[idx("object_rot")];
+    let rot =
+        crate::kernels::rotations::cpu::rot6d_to_matrix(std::array::from_fn(|i| d6[i] as f64))
+            .map(|x| x as f32);
+    let angle = head[idx("object_articulation")][0];
+    let mut object_vertices = Vec::new();
+    for name in &c.classes {
+        let t = pool
+            .by_category(&crate::object::Category::from_name(name))
+            .ok_or_else(|| Error::Invalid(format!("class `{name}` has no template")))?;
+        let hinge = t.articulation.map_or(
+            Hinge {
+                pivot: [0.0; 3],
+                axis: [0.0, 0.0, -1.0],
+            },
+            |a| Hinge {
+                pivot: a.pivot,
+                axis: a.axis,
+            },
+        );
+        let flat: Vec<f32> = t.mesh.vertices.iter().flatten().copied().collect();
+        let top: Vec<f32> = t
+            .mesh
+            .parts
+            .iter()
+            .map(|&p| (p == crate::object::template::PART_TOP) as u8 as f32)
+            .collect();
+        object_vertices.push(op::pose(&hinge, &flat, &top, &rot, ot, angle));
+    }
+    let arr2 = |mut v: Vec<Vec<f32>>| -> [Vec<f32>; 2] {
+        let l = v.pop().unwrap_or_default();
+        let r = v.pop().unwrap_or_default();
+        [r, l]
+    };
+    Ok(HostOutputs {
+        head,
+        class_probs,
+        hand_vertices: arr2(hand_vertices),
+        hand_keypoints: arr2(hand_keypoints),
+        object_vertices,
+    })
+}

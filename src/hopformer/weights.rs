@@ -1,0 +1,218 @@
+//! The HOPformer checkpoint layout and random-initialised checkpoints for named configs.
+//!
+//! A checkpoint is one safetensors file: `object_backbone.` (DINOv2, the model hub's names),
+//! `hand_backbone.` (WiLoR's ViT), `head.` (the HOPformer head); the config as JSON in the
+//! `config` metadata; `random_init = "true"` in the metadata when the weights are random.
+//! See `weights-format/SPEC.md`.
+
+use std::collections::HashMap;
+
+use super::dinov2::Dinov2Config;
+use super::head::HeadConfig;
+use super::model::HopformerConfig;
+use super::wilor::WilorVitConfig;
+use crate::error::{Error, Result};
+use crate::gpu::{f32_to_bf16, f32_to_f16, DType};
+use crate::object::Category;
+
+/// Every tensor of a checkpoint, `(full name, shape)`.
+pub fn tensor_specs(c: &HopformerConfig) -> Vec<(String, Vec<usize>)> {
+    let mut v = Vec::new();
+    for (prefix, specs) in [
+        ("object_backbone.", c.object_backbone.tensor_specs()),
+        ("hand_backbone.", c.hand_backbone.tensor_specs()),
+        ("head.", super::head::tensor_specs(&c.head)),
+    ] {
+        v.extend(specs.into_iter().map(|(n, s)| (format!("{prefix}{n}"), s)));
+    }
+    v
+}
+
+/// Parameters and bytes at a dtype.
+pub fn size_of(c: &HopformerConfig, dtype: DType) -> (usize, usize) {
+    let params: usize = tensor_specs(c)
+        .iter()
+        .map(|(_, s)| s.iter().product::<usize>())
+        .sum();
+    (params, params * dtype.size())
+}
+
+fn class_names() -> Vec<String> {
+    Category::EPIC
+        .iter()
+        .map(|c| c.name().to_string())
+        .chain(std::iter::once("box".to_string()))
+        .collect()
+}
+
+impl HopformerConfig {
+    /// A small model for tests and the default demo (seconds on a CPU adapter).
+    pub fn tiny() -> HopformerConfig {
+        let object_backbone = Dinov2Config {
+            hidden_size: 48,
+            num_hidden_layers: 2,
+            num_attention_heads: 4,
+            mlp_ratio: 4.0,
+            patch_size: 14,
+            image_size: 56,
+            num_channels: 3,
+            layer_norm_eps: 1e-6,
+            use_swiglu_ffn: true,
+            hidden_act: "gelu".into(),
+            qkv_bias: true,
+            num_register_tokens: 0,
+            model_type: "dinov2".into(),
+        };
+        let hand_backbone = WilorVitConfig::tiny();
+        let classes = class_names();
+        let head = HeadConfig {
+            object_dim: 48,
+            hand_dim: hand_backbone.dim,
+            object_tokens: 16 * 16,
+            width: 32,
+            heads: 4,
+            ffn: 64,
+            layers: 2,
+            norm_first: false,
+            activation: "gelu".into(),
+            hand_mlp_hidden: 48,
+            aggregation_hidden: None,
+            head_hidden: 32,
+            num_classes: classes.len(),
+            layer_norm_eps: 1e-5,
+        };
+        HopformerConfig {
+            name: "tiny".into(),
+            object_backbone,
+            hand_backbone,
+            head,
+            object_input: 224,
+            focal_length: 5000.0,
+            classes,
+        }
+    }
+
+    /// The paper's model: DINOv2 ViT-g/14 (1536 wide, 40 layers, SwiGLU, 518 px position grid,
+    /// fed 224 px), WiLoR's ViT-H/16 (1280 wide, 32 layers, 256 × 192), L = 12 decoder layers.
+    /// The head's widths are not given by the paper; these are our choice (documented in
+    /// `weights-format/SPEC.md`).
+    pub fn full() -> HopformerConfig {
+        let object_backbone = Dinov2Config {
+            hidden_size: 1536,
+            num_hidden_layers: 40,
+            num_attention_heads: 24,
+            mlp_ratio: 4.0,
+            patch_size: 14,
+            image_size: 518,
+            num_channels: 3,
+            layer_norm_eps: 1e-6,
+            use_swiglu_ffn: true,
+            hidden_act: "gelu".into(),
+            qkv_bias: true,
+            num_register_tokens: 0,
+            model_type: "dinov2".into(),
+        };
+        let hand_backbone = WilorVitConfig::full();
+        let classes = class_names();
+        let head = HeadConfig {
+            object_dim: 1536,
+            hand_dim: hand_backbone.dim,
+            object_tokens: 256,
+            width: 768,
+            heads: 8,
+            ffn: 2048,
+            layers: 12,
+            norm_first: false,
+            activation: "gelu".into(),
+            hand_mlp_hidden: 1536,
+            aggregation_hidden: None,
+            head_hidden: 256,
+            num_classes: classes.len(),
+            layer_norm_eps: 1e-5,
+        };
+        HopformerConfig {
+            name: "full".into(),
+            object_backbone,
+            hand_backbone,
+            head,
+            object_input: 224,
+            focal_length: 5000.0,
+            classes,
+        }
+    }
+
+    /// `tiny` or `full`.
+    pub fn named(name: &str) -> Result<HopformerConfig> {
+        match name {
+            "tiny" => Ok(Self::tiny()),
+            "full" => Ok(Self::full()),
+            other => Err(Error::Invalid(format!(
+                "unknown HOPformer config `{other}` (tiny or full)"
+            ))),
+        }
+    }
+}
+
+/// A deterministic random checkpoint for `c` (uniform ±1/√fan-in, norms ≈ 1, layer-scales 0.1)
+/// as safetensors bytes in `dtype`, with the config in the metadata.
+pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result<Vec<u8>> {
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    };
+    let specs = tensor_specs(c);
+    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(specs.len());
+    for (name, shape) in specs {
+        let numel: usize = shape.iter().product();
+        let fan_in: usize = if shape.len() > 1 {
+            shape[1..].iter().product()
+        } else {
+            1
+        };
+        let value = |r: f32| -> f32 {
+            if name.contains("norm") && name.ends_with(".weight") {
+                1.0 + 0.05 * r
+            } else if name.contains("lambda1") {
+                0.1
+            } else if name.ends_with("bias") {
+                0.01 * r
+            } else {
+                r / (fan_in as f32).sqrt()
+            }
+        };
+        let mut bytes = Vec::with_capacity(numel * dtype.size());
+        for _ in 0..numel {
+            let v = value(next());
+            match dtype {
+                DType::F32 => bytes.extend_from_slice(&v.to_le_bytes()),
+                DType::F16 => bytes.extend_from_slice(&f32_to_f16(v).to_le_bytes()),
+                DType::BF16 => bytes.extend_from_slice(&f32_to_bf16(v).to_le_bytes()),
+            }
+        }
+        data.push((name, shape, bytes));
+    }
+    let st_dtype = match dtype {
+        DType::F32 => safetensors::Dtype::F32,
+        DType::F16 => safetensors::Dtype::F16,
+        DType::BF16 => safetensors::Dtype::BF16,
+    };
+    let views = data
+        .iter()
+        .map(|(n, s, b)| {
+            safetensors::tensor::TensorView::new(st_dtype, s.clone(), b).map(|v| (n.clone(), v))
+        })
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| Error::Invalid(format!("building the checkpoint: {e}")))?;
+    let mut meta = HashMap::new();
+    meta.insert(
+        "config".to_string(),
+        serde_json::to_string(c).map_err(|e| Error::Invalid(e.to_string()))?,
+    );
+    meta.insert("random_init".to_string(), "true".to_string());
+    meta.insert("format".to_string(), "hopgpu HOPformer v1".to_string());
+    safetensors::serialize(views, Some(meta))
+        .map_err(|e| Error::Invalid(format!("serialising the checkpoint: {e}")))
+}
