@@ -74,6 +74,9 @@ fn parse() -> Result<Option<Args>, String> {
     Ok(Some(a))
 }
 
+/// A mesh to draw in the overlay: camera-frame vertices, faces, colour.
+type Drawn = (Vec<f32>, Vec<[u32; 3]>, [u8; 3]);
+
 fn v3(v: &[f32], i: usize) -> [f32; 3] {
     [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
 }
@@ -157,7 +160,7 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     };
     std::fs::create_dir_all(&a.out).map_err(|e| hopgpu::Error::io(&a.out, e))?;
     let mut hands = serde_json::Map::new();
-    let mut draws: Vec<(Vec<f32>, Vec<[u32; 3]>, [u8; 3])> = Vec::new();
+    let mut draws: Vec<Drawn> = Vec::new();
     for (i, (name, model_hand)) in [("right", &right), ("left", &left)].iter().enumerate() {
         let verts = read(v.hand_vertices[i])?;
         let kp = read(v.hand_keypoints[i])?;
