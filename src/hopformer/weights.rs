@@ -216,3 +216,41 @@ pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result
     safetensors::serialize(views, Some(meta))
         .map_err(|e| Error::Invalid(format!("serialising the checkpoint: {e}")))
 }
+
+/// FLOPs of one forward (batch 1), counting matmuls and attention (a multiply-add = 2 FLOPs);
+/// normalisation, activations and MANO are negligible beside them.
+pub fn forward_flops(c: &HopformerConfig) -> f64 {
+    let o = &c.object_backbone;
+    let g = c.object_input / o.patch_size;
+    let t_o = (1 + o.num_register_tokens + g * g) as f64;
+    let d = o.hidden_size as f64;
+    let h = o.ffn_hidden() as f64;
+    let ffn = if o.use_swiglu_ffn {
+        3.0 * h * d
+    } else {
+        2.0 * h * d
+    };
+    let patch = 2.0 * (g * g) as f64 * d * (o.num_channels * o.patch_size * o.patch_size) as f64;
+    let dino = patch
+        + o.num_hidden_layers as f64 * (2.0 * t_o * (4.0 * d * d + ffn) + 4.0 * t_o * t_o * d);
+    let w = &c.hand_backbone;
+    let t_h = w.sequence_len() as f64;
+    let dh = w.dim as f64;
+    let hand_patch = 2.0 * w.tokens() as f64 * dh * (3 * w.patch * w.patch) as f64;
+    let hand = hand_patch
+        + w.depth as f64
+            * (2.0 * t_h * (4.0 * dh * dh + 2.0 * w.mlp_hidden() as f64 * dh)
+                + 4.0 * t_h * t_h * dh);
+    let hc = &c.head;
+    let (t, s, wd) = (hc.object_tokens as f64, w.tokens() as f64, hc.width as f64);
+    let layer = 2.0 * t * 4.0 * wd * wd
+        + 4.0 * t * t * wd
+        + 2.0 * (t * 2.0 * wd * wd + s * 2.0 * wd * wd)
+        + 4.0 * t * s * wd
+        + 2.0 * t * 2.0 * wd * hc.ffn as f64;
+    let head = 2.0 * s * (hc.hand_dim * hc.hand_mlp_hidden + hc.hand_mlp_hidden * hc.width) as f64
+        + 2.0 * t * (hc.object_dim * hc.width) as f64
+        + hc.layers as f64 * layer
+        + 2.0 * wd * t * super::head::OUTPUT_TOKENS as f64;
+    dino + hand + head
+}
