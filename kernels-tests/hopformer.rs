@@ -216,3 +216,34 @@ fn checkpoints_from_the_spec_load_cleanly_and_problems_are_named() {
     assert!(params > 1_500_000_000 && params < 2_200_000_000, "{params}");
     let _ = Gpu::new; // keep the import used on every platform
 }
+
+#[test]
+fn a_hub_dinov2_file_becomes_the_object_backbone_after_checking_every_tensor() {
+    use hopgpu::gpu::DType;
+    use hopgpu::hopformer::model::HopformerConfig;
+    use hopgpu::hopformer::weights::checkpoint_with;
+    let c = HopformerConfig::tiny();
+    let specs = c.object_backbone.tensor_specs();
+    let hub = WeightStore::from_bytes("dinov2-hub.safetensors", &random_file(&specs, 9)).unwrap();
+    let bytes = checkpoint_with(&c, DType::F32, 1, &[(&hub, "object_backbone.")]).unwrap();
+    let ck = WeightStore::from_bytes("assembled", &bytes).unwrap();
+    assert_eq!(ck.metadata("random_init"), Some("partial"));
+    let name = "embeddings.patch_embeddings.projection.weight";
+    assert_eq!(
+        ck.get(&format!("object_backbone.{name}")).unwrap().bytes,
+        hub.get(name).unwrap().bytes
+    );
+    // A mis-shaped and an unknown tensor are both reported.
+    let mut bad = specs.clone();
+    bad[0].1 = vec![1, 1, 7];
+    bad.push(("encoder.layer.99.norm1.weight".into(), vec![48]));
+    let hub = WeightStore::from_bytes("bad-hub.safetensors", &random_file(&bad, 9)).unwrap();
+    let e = checkpoint_with(&c, DType::F32, 1, &[(&hub, "object_backbone.")])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`embeddings.cls_token` has shape [1, 1, 7]")
+            && e.contains("`encoder.layer.99.norm1.weight` has no place"),
+        "{e}"
+    );
+}

@@ -6,9 +6,15 @@ use std::process::ExitCode;
 
 use hopgpu::gpu::DType;
 use hopgpu::hopformer::model::HopformerConfig;
-use hopgpu::hopformer::weights::{random_checkpoint, size_of};
+use hopgpu::hopformer::weights::{checkpoint_with, size_of};
+use hopgpu::nn::WeightStore;
 
-const USAGE: &str = "usage: init_weights --config tiny|full [--dtype f32|f16|bf16] [--seed N] --out FILE.safetensors";
+const USAGE: &str = "\
+usage: init_weights --config tiny|full [--dtype f32|f16|bf16] [--seed N] [--dinov2 HUB.safetensors] --out FILE.safetensors
+
+Random weights for every tensor of the config, except those taken from --dinov2: a model hub
+DINOv2 safetensors file (e.g. facebook/dinov2-giant's model.safetensors for `full`), copied
+under `object_backbone.` after checking every name and shape.";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -42,12 +48,22 @@ fn main() -> ExitCode {
             "config `{}`: {params} parameters, {bytes} bytes as {dtype:?}",
             c.name
         );
-        let file = random_checkpoint(&c, dtype, seed)?;
+        let dinov2 = get("--dinov2").map(WeightStore::open).transpose()?;
+        let sources: Vec<(&WeightStore, &str)> =
+            dinov2.iter().map(|s| (s, "object_backbone.")).collect();
+        let file = checkpoint_with(&c, dtype, seed, &sources)?;
         std::fs::write(&out, file).map_err(|e| hopgpu::Error::io(&out, e))
     });
     match result {
         Ok(()) => {
-            eprintln!("wrote {out} (random weights)");
+            eprintln!(
+                "wrote {out} ({})",
+                if get("--dinov2").is_some() {
+                    "DINOv2 from the hub file, the rest random"
+                } else {
+                    "random weights"
+                }
+            );
             ExitCode::SUCCESS
         }
         Err(e) => {

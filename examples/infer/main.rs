@@ -106,7 +106,13 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     let (store, random, config) = match &a.weights {
         Some(p) => {
             let s = WeightStore::open(p)?;
-            let random = s.metadata("random_init") == Some("true");
+            let random = matches!(s.metadata("random_init"), Some("true") | Some("partial"));
+            if s.metadata("random_init") == Some("partial") {
+                eprintln!(
+                    "[infer] the checkpoint is PARTLY random (real: {}); outputs are meaningless",
+                    s.metadata("weights_from").unwrap_or("?")
+                );
+            }
             (s, random, None)
         }
         None => {

@@ -156,6 +156,36 @@ impl HopformerConfig {
 /// A deterministic random checkpoint for `c` (uniform ±1/√fan-in, norms ≈ 1, layer-scales 0.1)
 /// as safetensors bytes in `dtype`, with the config in the metadata.
 pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result<Vec<u8>> {
+    checkpoint_with(c, dtype, seed, &[])
+}
+
+/// Like [`random_checkpoint`], but tensors found in `sources` — `(store, prefix to strip)`,
+/// e.g. the model hub's DINOv2 file for `object_backbone.` — are copied (in their own dtype)
+/// instead of drawn; every source tensor must match the spec's shape, and every tensor of a
+/// source must be used, or all problems are reported together. The metadata says which parts
+/// are real (`weights_from`) and `random_init` is `partial`.
+pub fn checkpoint_with(
+    c: &HopformerConfig,
+    dtype: DType,
+    seed: u64,
+    sources: &[(&crate::nn::WeightStore, &str)],
+) -> Result<Vec<u8>> {
+    let mut problems = Vec::new();
+    let specs_all = tensor_specs(c);
+    for (store, prefix) in sources {
+        let wanted: std::collections::HashSet<String> = specs_all
+            .iter()
+            .filter_map(|(n, _)| n.strip_prefix(prefix).map(String::from))
+            .collect();
+        for name in store.names() {
+            if !wanted.contains(name) {
+                problems.push(format!(
+                    "{}: tensor `{name}` has no place under `{prefix}`",
+                    store.source()
+                ));
+            }
+        }
+    }
     let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     let mut next = move || {
         state ^= state >> 12;
@@ -163,9 +193,28 @@ pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result
         state ^= state >> 27;
         ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     };
-    let specs = tensor_specs(c);
-    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(specs.len());
+    let specs = specs_all;
+    let mut data: Vec<(String, Vec<usize>, Vec<u8>, DType)> = Vec::with_capacity(specs.len());
+    let mut copied_from: Vec<String> = Vec::new();
     for (name, shape) in specs {
+        let source = sources.iter().find_map(|(st, prefix)| {
+            name.strip_prefix(prefix)
+                .and_then(|n| st.get(n).map(|t| (st, n, t)))
+        });
+        if let Some((st, n, t)) = source {
+            if t.shape != shape {
+                problems.push(format!(
+                    "{}: `{n}` has shape {:?}, `{name}` needs {shape:?}",
+                    st.source(),
+                    t.shape
+                ));
+            }
+            if !copied_from.contains(&st.source().to_string()) {
+                copied_from.push(st.source().to_string());
+            }
+            data.push((name, t.shape.clone(), t.bytes.clone(), t.dtype));
+            continue;
+        }
         let numel: usize = shape.iter().product();
         let fan_in: usize = if shape.len() > 1 {
             shape[1..].iter().product()
@@ -192,17 +241,23 @@ pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result
                 DType::BF16 => bytes.extend_from_slice(&f32_to_bf16(v).to_le_bytes()),
             }
         }
-        data.push((name, shape, bytes));
+        data.push((name, shape, bytes, dtype));
     }
-    let st_dtype = match dtype {
+    if !problems.is_empty() {
+        return Err(Error::Weights {
+            source: "checkpoint sources".into(),
+            problems,
+        });
+    }
+    let st = |d: DType| match d {
         DType::F32 => safetensors::Dtype::F32,
         DType::F16 => safetensors::Dtype::F16,
         DType::BF16 => safetensors::Dtype::BF16,
     };
     let views = data
         .iter()
-        .map(|(n, s, b)| {
-            safetensors::tensor::TensorView::new(st_dtype, s.clone(), b).map(|v| (n.clone(), v))
+        .map(|(n, s, b, d)| {
+            safetensors::tensor::TensorView::new(st(*d), s.clone(), b).map(|v| (n.clone(), v))
         })
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| Error::Invalid(format!("building the checkpoint: {e}")))?;
@@ -211,7 +266,12 @@ pub fn random_checkpoint(c: &HopformerConfig, dtype: DType, seed: u64) -> Result
         "config".to_string(),
         serde_json::to_string(c).map_err(|e| Error::Invalid(e.to_string()))?,
     );
-    meta.insert("random_init".to_string(), "true".to_string());
+    if copied_from.is_empty() {
+        meta.insert("random_init".to_string(), "true".to_string());
+    } else {
+        meta.insert("random_init".to_string(), "partial".to_string());
+        meta.insert("weights_from".to_string(), copied_from.join(", "));
+    }
     meta.insert("format".to_string(), "hopgpu HOPformer v1".to_string());
     safetensors::serialize(views, Some(meta))
         .map_err(|e| Error::Invalid(format!("serialising the checkpoint: {e}")))
