@@ -23,6 +23,7 @@ mod plan;
 mod preprocess;
 mod resize;
 mod rotations;
+mod sdf;
 mod shaders;
 mod softmax;
 mod subdivide;

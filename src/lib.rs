@@ -13,6 +13,7 @@ pub mod kernels;
 pub mod metrics;
 pub mod nn;
 pub mod object;
+pub mod render;
 
 pub use error::{Error, Result};
 pub use gpu::{DType, Gpu, Plan, PlanBuilder, Tensor};

@@ -23,6 +23,7 @@ pub mod patch_embed;
 pub mod preprocess;
 pub mod resize;
 pub mod rotations;
+pub mod sdf;
 pub mod softmax;
 pub mod subdivide;
 
@@ -44,6 +45,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("preprocess", preprocess::SOURCE),
     ("resize", resize::SOURCE),
     ("rotations", rotations::SOURCE),
+    ("sdf", sdf::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
 ];
