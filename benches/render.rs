@@ -1,0 +1,71 @@
+//! Rendering and contact geometry timings: signed distance of the 3106 dense-hand points
+//! against a ~2000-face object (and the reverse), ms per iteration, one submit each.
+//! (The soft-silhouette figures join when that kernel lands.) `cargo bench --bench render`
+
+use std::time::Instant;
+
+use hopgpu::hand::dense::DenseHand;
+use hopgpu::hand::{synthetic_hand, Side};
+use hopgpu::kernels::sdf;
+use hopgpu::object::{Category, Template};
+use hopgpu::{Gpu, PlanBuilder};
+
+fn main() -> hopgpu::Result<()> {
+    let quick = std::env::args().any(|a| a == "quick");
+    let gpu = Gpu::new()?;
+    println!(
+        "adapter {} ({:?})",
+        gpu.adapter_name(),
+        gpu.adapter_info().backend
+    );
+    let hand = synthetic_hand(Side::Right);
+    let dense = DenseHand::new(&hand)?;
+    let points = dense.pose(&hand.v_template)?;
+    let obj = Template::procedural(&Category::Mug)?;
+    let ov: Vec<f32> = obj.mesh.vertices.iter().flatten().copied().collect();
+    let cases = [
+        (
+            "sdf_dense_hand_vs_mug",
+            points.clone(),
+            ov.clone(),
+            obj.mesh.faces.clone(),
+        ),
+        (
+            "sdf_mug_vs_hand",
+            ov.clone(),
+            hand.v_template.clone(),
+            hand.closed_faces(),
+        ),
+    ];
+    for (name, pts, verts, faces) in cases {
+        let n = pts.len() / 3;
+        let tp = gpu.upload("points", &[n, 3], &pts)?;
+        let tv = gpu.upload("verts", &[verts.len() / 3, 3], &verts)?;
+        let tf = gpu.upload(
+            "faces",
+            &[faces.len(), 3],
+            &sdf::face_words(&faces, verts.len() / 3)?,
+        )?;
+        let mut plan = PlanBuilder::new(&gpu);
+        let (a, b, c) = (plan.external(&tp), plan.external(&tv), plan.external(&tf));
+        let out = plan.temp("sd", &[n, 4])?;
+        sdf::signed_distance(&mut plan, a, b, c, out)?;
+        plan.keep(out);
+        let plan = plan.build()?;
+        plan.run(&gpu)?;
+        let iters = if quick { 3 } else { 10 };
+        let mut t: Vec<f64> = (0..iters)
+            .map(|_| {
+                let s = Instant::now();
+                plan.run(&gpu).map(|_| s.elapsed().as_secs_f64())
+            })
+            .collect::<hopgpu::Result<_>>()?;
+        t.sort_by(f64::total_cmp);
+        println!(
+            "{name} {:.2} ms ({n} points × {} faces, p50)",
+            t[t.len() / 2] * 1e3,
+            faces.len()
+        );
+    }
+    Ok(())
+}
