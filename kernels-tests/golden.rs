@@ -26,6 +26,7 @@ fn run_case(kind: &str, store: &WeightStore) -> Outcome {
         "pytorch3d_rotations" => Some(rotations_case(store).map_err(|e| e.to_string())),
         "subdivide" => Some(subdivide_case(store).map_err(|e| e.to_string())),
         "dinov2" => Some(dinov2_case(store).map_err(|e| e.to_string())),
+        "pytorch3d_soft_silhouette" => Some(soft_silhouette_case(store).map_err(|e| e.to_string())),
         _ => None,
     }
 }
@@ -258,6 +259,72 @@ fn dinov2_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
         errs.push(("cpu".into(), rel_err(&cpu, &want)));
     }
     Ok(errs)
+}
+
+#[derive(serde::Deserialize)]
+struct SoftCaseConfig {
+    image_width: usize,
+    image_height: usize,
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    sigma_ndc2: f32,
+    blur_radius_ndc: f32,
+    faces_per_pixel: usize,
+}
+
+fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::render::soft::{cpu, SoftSettings};
+    let c: SoftCaseConfig = serde_json::from_str(store.metadata("config").unwrap_or("{}"))
+        .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
+    let s = SoftSettings {
+        width: c.image_width,
+        height: c.image_height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        sigma_ndc2: c.sigma_ndc2,
+        blur_radius_ndc: c.blur_radius_ndc,
+        faces_per_pixel: c.faces_per_pixel,
+    };
+    s.validate()?;
+    let (v, _) = input(store, "vertices")?;
+    let (f, _) = input(store, "faces")?;
+    let (w, _) = input(store, "weights")?;
+    let faces: Vec<[u32; 3]> = f
+        .chunks_exact(3)
+        .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
+        .collect();
+    let (alpha, grad) = cpu::soft_silhouette(&s, &v, &faces, Some(&w));
+    let alpha: Vec<f32> = alpha.iter().map(|&x| x as f32).collect();
+    let grad: Vec<f32> = grad.iter().map(|&x| x as f32).collect();
+    let ea = store.f32("expected.alpha", None)?;
+    let eg = store.f32("expected.grad_vertices", None)?;
+    let g = gpu();
+    let (tv, tf) = (
+        g.upload("vertices", &[v.len() / 3, 3], &v)?,
+        g.upload(
+            "faces",
+            &[faces.len(), 3],
+            &hopgpu::kernels::sdf::face_words(&faces, v.len() / 3)?,
+        )?,
+    );
+    let mut plan = PlanBuilder::new(g);
+    let (vv, fv) = (plan.external(&tv), plan.external(&tf));
+    let a = plan.temp("alpha", &[s.height, s.width])?;
+    hopgpu::kernels::soft::soft_silhouette(&mut plan, &s.kernel_params(), vv, fv, a)?;
+    plan.keep(a);
+    let plan = plan.build()?;
+    plan.run(g)?;
+    let gpu_alpha = g.download(plan.output(a).expect("kept"))?;
+    // The GPU backward is not written yet (issue 6); the twin's gradient is checked here.
+    Ok(vec![
+        ("gpu alpha".into(), rel_err(&gpu_alpha, &ea)),
+        ("cpu alpha".into(), rel_err(&alpha, &ea)),
+        ("cpu grad".into(), rel_err(&grad, &eg)),
+    ])
 }
 
 #[test]

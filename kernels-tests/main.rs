@@ -25,6 +25,7 @@ mod resize;
 mod rotations;
 mod sdf;
 mod shaders;
+mod soft;
 mod softmax;
 mod subdivide;
 mod wilor;

@@ -24,6 +24,7 @@ pub mod preprocess;
 pub mod resize;
 pub mod rotations;
 pub mod sdf;
+pub mod soft;
 pub mod softmax;
 pub mod subdivide;
 
@@ -46,6 +47,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("resize", resize::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
+    ("soft", soft::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
 ];

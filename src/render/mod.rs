@@ -2,3 +2,4 @@
 //! evaluation quantities (max depth, volume). The soft rasteriser (issue 6) is still to come.
 
 pub mod penetration;
+pub mod soft;
