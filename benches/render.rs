@@ -1,6 +1,7 @@
 //! Rendering and contact geometry timings: signed distance of the 3106 dense-hand points
 //! against a ~2000-face object (and the reverse), ms per iteration, one submit each.
-//! (The soft-silhouette figures join when that kernel lands.) `cargo bench --bench render`
+//! Soft silhouette forward (brute force over faces; the GPU backward is still to come) of the
+//! 778-vertex hand at 456×256 and 854×480. `cargo bench --bench render [-- quick]`
 
 use std::time::Instant;
 
@@ -63,6 +64,47 @@ fn main() -> hopgpu::Result<()> {
         t.sort_by(f64::total_cmp);
         println!(
             "{name} {:.2} ms ({n} points × {} faces, p50)",
+            t[t.len() / 2] * 1e3,
+            faces.len()
+        );
+    }
+    // Soft silhouette of the hand 0.5 m in front of an EPIC-sized camera.
+    let verts: Vec<f32> = hand
+        .v_template
+        .chunks_exact(3)
+        .flat_map(|p| [p[0] + 0.09, p[1], p[2] + 0.5])
+        .collect();
+    let faces = hand.closed_faces();
+    for (w, h) in [(456usize, 256usize), (854, 480)] {
+        let s = hopgpu::render::soft::SoftSettings {
+            width: w,
+            height: h,
+            fx: 1.2 * w as f32,
+            fy: 1.2 * w as f32,
+            cx: w as f32 / 2.0,
+            cy: h as f32 / 2.0,
+            sigma_ndc2: 1e-4,
+            blur_radius_ndc: 9.21e-4,
+            faces_per_pixel: 100,
+        };
+        let tv = gpu.upload("verts", &[778, 3], &verts)?;
+        let tf = gpu.upload("faces", &[faces.len(), 3], &sdf::face_words(&faces, 778)?)?;
+        let mut plan = PlanBuilder::new(&gpu);
+        let (a, b) = (plan.external(&tv), plan.external(&tf));
+        let out = plan.temp("alpha", &[h, w])?;
+        hopgpu::kernels::soft::soft_silhouette(&mut plan, &s.kernel_params(), a, b, out)?;
+        let plan = plan.build()?;
+        plan.run(&gpu)?;
+        let iters = if quick { 1 } else { 5 };
+        let mut t: Vec<f64> = (0..iters)
+            .map(|_| {
+                let st = Instant::now();
+                plan.run(&gpu).map(|_| st.elapsed().as_secs_f64())
+            })
+            .collect::<hopgpu::Result<_>>()?;
+        t.sort_by(f64::total_cmp);
+        println!(
+            "soft_silhouette_forward_hand_{w}x{h} {:.1} ms ({} faces, 100 per pixel, p50)",
             t[t.len() / 2] * 1e3,
             faces.len()
         );
