@@ -319,9 +319,10 @@ fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)
     let plan = plan.build()?;
     plan.run(g)?;
     let gpu_alpha = g.download(plan.output(a).expect("kept"))?;
-    // The GPU backward is not written yet (issue 6); the twin's gradient is checked here.
+    let gpu_grad = crate::soft::gpu_backward(&s, &v, &faces, &w);
     Ok(vec![
         ("gpu alpha".into(), rel_err(&gpu_alpha, &ea)),
+        ("gpu grad".into(), rel_err(&gpu_grad, &eg)),
         ("cpu alpha".into(), rel_err(&alpha, &ea)),
         ("cpu grad".into(), rel_err(&grad, &eg)),
     ])

@@ -119,3 +119,38 @@ fn bad_settings_name_the_field() {
         .to_string()
         .contains("faces_per_pixel"));
 }
+
+/// ∂Σ gα/∂v on the GPU (three passes, one submit).
+pub fn gpu_backward(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> Vec<f32> {
+    let nv = v.len() / 3;
+    let (start, corners) = soft::vertex_corners(f, nv);
+    let t = [
+        upload("v", &[nv, 3], v),
+        upload("f", &[f.len(), 3], &sdf::face_words(f, nv).unwrap()),
+        upload("start", &[start.len()], &start),
+        upload("corners", &[corners.len()], &corners),
+        upload("g", &[s.height, s.width], g),
+    ];
+    let out = poisoned("grad", &[nv, 3]);
+    run_one(&out, |p, o| {
+        let x: Vec<_> = t.iter().map(|x| p.external(x)).collect();
+        soft::soft_backward(p, &s.kernel_params(), x[0], x[1], x[2], x[3], x[4], o)
+    })
+}
+
+#[test]
+fn gpu_backward_matches_twin() {
+    let (v, f) = octahedron(0.12);
+    let mut rng = Rng::new(201);
+    for &(w, h, k) in &[(7usize, 5usize, 3usize), (33, 17, 8), (48, 40, 128)] {
+        let s = settings(w, h, k);
+        let g = rng.vec(w * h, 1.0);
+        let got = gpu_backward(&s, &v, &f, &g);
+        let want: Vec<f32> = cpu::soft_silhouette(&s, &v, &f, Some(&g))
+            .1
+            .iter()
+            .map(|&x| x as f32)
+            .collect();
+        assert_close(&format!("soft backward {w}x{h} k{k}"), &got, &want, 1e-4);
+    }
+}
