@@ -267,3 +267,36 @@ fn soft_vertex_grad(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroup
     alpha[3u * v + 1u] = g2.y * fy / z;
     alpha[3u * v + 2u] = -(g2.x * fx * x + g2.y * fy * y) / (z * z);
 }
+
+// ---- Hard mask: per pixel the nearest face (perspective depth) whose projected triangle
+// contains the pixel centre; out[pixel] = (covered, face id bits or 0xffffffff, depth). ----
+@compute @workgroup_size(64)
+fn hard_mask(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32) {
+    let pix = (wg.y * nwg.x + wg.x) * 64u + lid;
+    if (pix >= p.width * p.height) { return; }
+    let q = p.scale * vec2<f32>(f32(pix % p.width) + 0.5, f32(pix / p.width) + 0.5);
+    var best_z = 3.402823e38;
+    var best_f = 0xffffffffu;
+    for (var f = 0u; f < p.faces; f++) {
+        let a3 = projected(faces[3u * f]);
+        let b3 = projected(faces[3u * f + 1u]);
+        let c3 = projected(faces[3u * f + 2u]);
+        let area = cross2(a3.xy, b3.xy, c3.xy);
+        if (abs(area) < 1e-20) { continue; }
+        let w0 = cross2(b3.xy, c3.xy, q) / area;
+        let w1 = cross2(c3.xy, a3.xy, q) / area;
+        let w2 = 1.0 - w0 - w1;
+        if (!(w0 > 0.0 && w1 > 0.0 && w2 > 0.0)) { continue; }
+        // Perspective-correct depth: 1/z interpolates linearly in screen space.
+        let z = 1.0 / (w0 / a3.z + w1 / b3.z + w2 / c3.z);
+        if (z > 0.0 && z < best_z) {
+            best_z = z;
+            best_f = f;
+        }
+    }
+    let covered = best_f != 0xffffffffu;
+    alpha[3u * pix] = select(0.0, 1.0, covered);
+    alpha[3u * pix + 1u] = bitcast<f32>(best_f);
+    alpha[3u * pix + 2u] = select(0.0, best_z, covered);
+}

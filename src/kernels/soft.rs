@@ -137,6 +137,50 @@ pub fn soft_backward(
     )
 }
 
+const HARD: KernelSpec = KernelSpec {
+    family: "soft",
+    source: SOURCE,
+    entry: "hard_mask",
+    bindings: &[U, W, R, R],
+};
+
+/// Hard rasterisation: `out` [H, W, 3] = (coverage 0/1, nearest face id as u32 bits —
+/// `u32::MAX` where empty —, depth in metres). Only `width`, `height`, `k` (intrinsics) and
+/// `scale` of `s` are used.
+pub fn hard_mask(
+    plan: &mut PlanBuilder,
+    s: &SoftParams,
+    vertices: Value,
+    faces: Value,
+    out: Value,
+) -> Result<()> {
+    check_f32(plan, vertices, "vertices")?;
+    let nf = numel(plan, faces);
+    if nf % 3 != 0 || nf == 0 {
+        return Err(Error::Invalid(format!(
+            "hard mask: {nf} face words (need triples)"
+        )));
+    }
+    check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
+    let b = |x: f32| x.to_bits();
+    let p = words(&[
+        check_u32("width", s.width)?,
+        check_u32("height", s.height)?,
+        check_u32("faces", nf / 3)?,
+        1,
+        b(s.k[0]),
+        b(s.k[1]),
+        b(s.k[2]),
+        b(s.k[3]),
+        b(s.scale),
+        b(s.sigma),
+        b(s.blur),
+        0,
+    ]);
+    let g = grid(plan, s.width * s.height, 64)?;
+    plan.dispatch(&HARD, &[], &p, &[out, vertices, faces], g)
+}
+
 /// The camera and rasteriser constants the kernel reads.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SoftParams {

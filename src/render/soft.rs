@@ -242,4 +242,78 @@ pub mod cpu {
         }
         (alpha, grad)
     }
+
+    /// Scanline twin of the hard mask: for each face and pixel row, the span of pixel centres
+    /// inside the projected triangle; nearest perspective depth wins. Returns (coverage, face
+    /// id or −1) per pixel.
+    pub fn hard_mask(
+        s: &SoftSettings,
+        vertices: &[f32],
+        faces: &[[u32; 3]],
+    ) -> (Vec<u8>, Vec<i64>) {
+        let (w, h) = (s.width, s.height);
+        let pr: Vec<[f64; 3]> = vertices
+            .chunks_exact(3)
+            .map(|p| {
+                let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+                [
+                    s.fx as f64 * x / z + s.cx as f64,
+                    s.fy as f64 * y / z + s.cy as f64,
+                    z,
+                ]
+            })
+            .collect();
+        let mut depth = vec![f64::INFINITY; w * h];
+        let mut face = vec![-1i64; w * h];
+        for (fi, f) in faces.iter().enumerate() {
+            let t = [pr[f[0] as usize], pr[f[1] as usize], pr[f[2] as usize]];
+            let area = (t[1][0] - t[0][0]) * (t[2][1] - t[0][1])
+                - (t[1][1] - t[0][1]) * (t[2][0] - t[0][0]);
+            if area.abs() < 1e-20 {
+                continue;
+            }
+            let ymin = t.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+            let ymax = t.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+            let r0 = (ymin - 0.5).ceil().max(0.0) as usize;
+            let r1 = ((ymax - 0.5).floor().min(h as f64 - 1.0)).max(-1.0) as i64;
+            for row in r0 as i64..=r1 {
+                let yc = row as f64 + 0.5;
+                // The span where the horizontal line crosses the triangle's edges.
+                let mut xs = Vec::new();
+                for e in 0..3 {
+                    let (a, b) = (t[e], t[(e + 1) % 3]);
+                    if (a[1] - yc) * (b[1] - yc) <= 0.0 && a[1] != b[1] {
+                        xs.push(a[0] + (yc - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
+                    }
+                }
+                if xs.len() < 2 {
+                    continue;
+                }
+                let (xl, xr) = (
+                    xs.iter().cloned().fold(f64::INFINITY, f64::min),
+                    xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+                );
+                let c0 = (xl - 0.5).ceil().max(0.0) as i64;
+                let c1 = ((xr - 0.5).floor()).min(w as f64 - 1.0) as i64;
+                for col in c0..=c1 {
+                    let xc = col as f64 + 0.5;
+                    if xc <= xl || xc >= xr {
+                        continue;
+                    }
+                    let w0 =
+                        ((t[1][0] - xc) * (t[2][1] - yc) - (t[1][1] - yc) * (t[2][0] - xc)) / area;
+                    let w1 =
+                        ((t[2][0] - xc) * (t[0][1] - yc) - (t[2][1] - yc) * (t[0][0] - xc)) / area;
+                    let w2 = 1.0 - w0 - w1;
+                    let z = 1.0 / (w0 / t[0][2] + w1 / t[1][2] + w2 / t[2][2]);
+                    let idx = row as usize * w + col as usize;
+                    if z > 0.0 && z < depth[idx] {
+                        depth[idx] = z;
+                        face[idx] = fi as i64;
+                    }
+                }
+            }
+        }
+        (face.iter().map(|&f| (f >= 0) as u8).collect(), face)
+    }
 }
