@@ -14,6 +14,7 @@ mod layernorm;
 mod layout;
 mod linear;
 mod mano;
+mod mask_loss;
 mod matmul;
 mod nn;
 mod object;

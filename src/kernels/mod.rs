@@ -17,6 +17,7 @@ pub mod layernorm;
 pub mod layout;
 pub mod linear;
 pub mod mano;
+pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
 pub mod patch_embed;
@@ -40,6 +41,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("linear", linear::SOURCE),
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
     ("mano", mano::SOURCE),
+    ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
