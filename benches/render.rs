@@ -1,7 +1,7 @@
 //! Rendering and contact geometry timings: signed distance of the 3106 dense-hand points
 //! against a ~2000-face object (and the reverse), ms per iteration, one submit each.
-//! Soft silhouette forward (brute force over faces; the GPU backward is still to come) of the
-//! 778-vertex hand at 456×256 and 854×480. `cargo bench --bench render [-- quick]`
+//! Soft silhouette forward + backward (brute force over faces) of the 778-vertex hand and a
+//! mug at 456×256 and 854×480. `cargo bench --bench render [-- quick]`
 
 use std::time::Instant;
 
@@ -68,13 +68,27 @@ fn main() -> hopgpu::Result<()> {
             faces.len()
         );
     }
-    // Soft silhouette of the hand 0.5 m in front of an EPIC-sized camera.
-    let verts: Vec<f32> = hand
+    // Soft silhouette forward + backward of the hand and the mug (a 778-vertex hand plus an
+    // object of ~2000 faces, as the issue asks) 0.5 m in front of an EPIC-sized camera.
+    let mut verts: Vec<f32> = hand
         .v_template
         .chunks_exact(3)
         .flat_map(|p| [p[0] + 0.09, p[1], p[2] + 0.5])
         .collect();
-    let faces = hand.closed_faces();
+    let mut faces = hand.closed_faces();
+    let base = (verts.len() / 3) as u32;
+    verts.extend(
+        ov.chunks_exact(3)
+            .flat_map(|p| [p[0] - 0.04, -p[1] + 0.05, p[2] + 0.52]),
+    );
+    faces.extend(
+        obj.mesh
+            .faces
+            .iter()
+            .map(|f| [f[0] + base, f[2] + base, f[1] + base]),
+    );
+    let nv = verts.len() / 3;
+    let (start, corners) = hopgpu::kernels::soft::vertex_corners(&faces, nv);
     for (w, h) in [(456usize, 256usize), (854, 480)] {
         let s = hopgpu::render::soft::SoftSettings {
             width: w,
@@ -87,27 +101,47 @@ fn main() -> hopgpu::Result<()> {
             blur_radius_ndc: 9.21e-4,
             faces_per_pixel: 100,
         };
-        let tv = gpu.upload("verts", &[778, 3], &verts)?;
-        let tf = gpu.upload("faces", &[faces.len(), 3], &sdf::face_words(&faces, 778)?)?;
+        let t = [
+            gpu.upload("verts", &[nv, 3], &verts)?,
+            gpu.upload("faces", &[faces.len(), 3], &sdf::face_words(&faces, nv)?)?,
+            gpu.upload("start", &[start.len()], &start)?,
+            gpu.upload("corners", &[corners.len()], &corners)?,
+            gpu.upload("g", &[h, w], &vec![1.0; w * h])?,
+        ];
         let mut plan = PlanBuilder::new(&gpu);
-        let (a, b) = (plan.external(&tv), plan.external(&tf));
-        let out = plan.temp("alpha", &[h, w])?;
-        hopgpu::kernels::soft::soft_silhouette(&mut plan, &s.kernel_params(), a, b, out)?;
+        let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+        let alpha = plan.temp("alpha", &[h, w])?;
+        hopgpu::kernels::soft::soft_silhouette(&mut plan, &s.kernel_params(), v[0], v[1], alpha)?;
+        let grad = plan.temp("grad", &[nv, 3])?;
+        if let Err(e) = hopgpu::kernels::soft::soft_backward(
+            &mut plan,
+            &s.kernel_params(),
+            v[0],
+            v[1],
+            v[2],
+            v[3],
+            v[4],
+            grad,
+        ) {
+            // The backward's per-pixel record (H·W·k·2 floats) must fit one binding.
+            println!("soft_silhouette_fwd_bwd_hand_mug_{w}x{h} skipped ({e})");
+            continue;
+        }
+        plan.keep(grad);
         let plan = plan.build()?;
         plan.run(&gpu)?;
-        let iters = if quick { 1 } else { 5 };
-        let mut t: Vec<f64> = (0..iters)
+        let iters = if quick { 1 } else { 3 };
+        let mut times: Vec<f64> = (0..iters)
             .map(|_| {
                 let st = Instant::now();
                 plan.run(&gpu).map(|_| st.elapsed().as_secs_f64())
             })
             .collect::<hopgpu::Result<_>>()?;
-        t.sort_by(f64::total_cmp);
-        println!(
-            "soft_silhouette_forward_hand_{w}x{h} {:.1} ms ({} faces, 100 per pixel, p50)",
-            t[t.len() / 2] * 1e3,
-            faces.len()
-        );
+        times.sort_by(f64::total_cmp);
+        println!("soft_silhouette_fwd_bwd_hand_mug_{w}x{h} {:.1} ms ({} faces, 100 per pixel, one submit, p50)", times[times.len() / 2] * 1e3, faces.len());
+        if let Some(p) = plan.last_profile() {
+            eprintln!("{}", p.table());
+        }
     }
     Ok(())
 }
