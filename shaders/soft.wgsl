@@ -1,6 +1,6 @@
 // Soft silhouette forward with PyTorch3D's semantics (see src/render/soft.rs for units): one
-// invocation per pixel, brute force over the faces, keeping the `k` nearest candidates by
-// depth in registers (insertion sort), then α = 1 − Π (1 − sigmoid(−d/σ)).
+// invocation per pixel in 8 × 8 tiles, faces culled per tile, keeping the `k` nearest
+// candidates by depth in registers (insertion sort), then α = 1 − Π (1 − sigmoid(−d/σ)).
 
 struct Params {
     width: u32, height: u32, faces: u32, k: u32,
@@ -34,61 +34,98 @@ fn seg_d2(q: vec2<f32>, a: vec2<f32>, b: vec2<f32>) -> f32 {
     return dot(q - c, q - c);
 }
 
-@compute @workgroup_size(64)
-fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+// One face's candidacy for pixel centre q: (is a candidate, depth z, signed distance d).
+struct Candidate {
+    ok: bool,
+    z: f32,
+    d: f32,
+}
+
+fn candidate(q: vec2<f32>, f: u32) -> Candidate {
+    var none = Candidate(false, 0.0, 0.0);
+    let a3 = projected(faces[3u * f]);
+    let b3 = projected(faces[3u * f + 1u]);
+    let c3 = projected(faces[3u * f + 2u]);
+    let area = cross2(a3.xy, b3.xy, c3.xy);
+    if (abs(area) < 1e-20) { return none; }
+    let w0 = cross2(b3.xy, c3.xy, q) / area;
+    let w1 = cross2(c3.xy, a3.xy, q) / area;
+    let w2 = 1.0 - w0 - w1;
+    let inside = w0 > 0.0 && w1 > 0.0 && w2 > 0.0;
+    let d2 = min(seg_d2(q, a3.xy, b3.xy), min(seg_d2(q, b3.xy, c3.xy), seg_d2(q, c3.xy, a3.xy)));
+    if (!inside && d2 > p.blur) { return none; }
+    // Perspective-correct barycentrics, clipped to the triangle, give the depth.
+    let t0 = w0 * b3.z * c3.z;
+    let t1 = a3.z * w1 * c3.z;
+    let t2 = a3.z * b3.z * w2;
+    let den = t0 + t1 + t2;
+    if (abs(den) < 1e-30) { return none; }
+    let k0 = max(t0 / den, 0.0);
+    let k1 = max(t1 / den, 0.0);
+    let k2 = max(t2 / den, 0.0);
+    let ksum = k0 + k1 + k2;
+    if (ksum <= 0.0) { return none; }
+    let z = (k0 * a3.z + k1 * b3.z + k2 * c3.z) / ksum;
+    if (z < 0.0) { return none; }
+    return Candidate(true, z, select(d2, -d2, inside));
+}
+
+// Tiles of 8 × 8 pixels, one workgroup each: faces are tested against the tile's box in
+// chunks of 64 (one per invocation, flags in workgroup memory), so each pixel runs the full
+// test only for faces whose blur-grown box touches its tile.
+const TILE: u32 = 8u;
+var<workgroup> touches: array<u32, 64>;
+
+fn tile_flag(f: u32, tile_lo: vec2<f32>, tile_hi: vec2<f32>) -> u32 {
+    if (f >= p.faces) { return 0u; }
+    let a = projected(faces[3u * f]);
+    let b = projected(faces[3u * f + 1u]);
+    let c = projected(faces[3u * f + 2u]);
+    let grow = sqrt(p.blur);
+    let lo = min(a.xy, min(b.xy, c.xy)) - vec2<f32>(grow);
+    let hi = max(a.xy, max(b.xy, c.xy)) + vec2<f32>(grow);
+    let overlap = all(lo <= tile_hi) && all(hi >= tile_lo);
+    return select(0u, 1u, overlap);
+}
+
+@compute @workgroup_size(8, 8)
+fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let pix = (wg.y * nwg.x + wg.x) * 64u + lid;
-    if (pix >= p.width * p.height) { return; }
-    let q = p.scale * vec2<f32>(f32(pix % p.width) + 0.5, f32(pix / p.width) + 0.5);
+    let px = wg.x * TILE + l.x;
+    let py = wg.y * TILE + l.y;
+    let valid = px < p.width && py < p.height;
+    let q = p.scale * vec2<f32>(f32(px) + 0.5, f32(py) + 0.5);
+    let tile_lo = p.scale * vec2<f32>(f32(wg.x * TILE), f32(wg.y * TILE));
+    let tile_hi = p.scale * vec2<f32>(f32(wg.x * TILE + TILE), f32(wg.y * TILE + TILE));
     var zs: array<f32, 128>;
     var ds: array<f32, 128>;
     var count = 0u;
-    for (var f = 0u; f < p.faces; f++) {
-        let a3 = projected(faces[3u * f]);
-        let b3 = projected(faces[3u * f + 1u]);
-        let c3 = projected(faces[3u * f + 2u]);
-        let a = a3.xy;
-        let b = b3.xy;
-        let c = c3.xy;
-        let area = cross2(a, b, c);
-        if (abs(area) < 1e-20) { continue; }
-        let w0 = cross2(b, c, q) / area;
-        let w1 = cross2(c, a, q) / area;
-        let w2 = 1.0 - w0 - w1;
-        let inside = w0 > 0.0 && w1 > 0.0 && w2 > 0.0;
-        let d2 = min(seg_d2(q, a, b), min(seg_d2(q, b, c), seg_d2(q, c, a)));
-        if (!inside && d2 > p.blur) { continue; }
-        // Perspective-correct barycentrics, clipped to the triangle, give the depth.
-        let t0 = w0 * b3.z * c3.z;
-        let t1 = a3.z * w1 * c3.z;
-        let t2 = a3.z * b3.z * w2;
-        let den = t0 + t1 + t2;
-        if (abs(den) < 1e-30) { continue; }
-        let k0 = max(t0 / den, 0.0);
-        let k1 = max(t1 / den, 0.0);
-        let k2 = max(t2 / den, 0.0);
-        let ksum = k0 + k1 + k2;
-        if (ksum <= 0.0) { continue; }
-        let z = (k0 * a3.z + k1 * b3.z + k2 * c3.z) / ksum;
-        if (z < 0.0) { continue; }
-        let d = select(d2, -d2, inside);
-        // Insert by depth, keeping the k nearest.
-        if (count == p.k && z >= zs[count - 1u]) { continue; }
-        var at = min(count, p.k - 1u);
-        if (count < p.k) { count += 1u; }
-        while (at > 0u && zs[at - 1u] > z) {
-            zs[at] = zs[at - 1u];
-            ds[at] = ds[at - 1u];
-            at -= 1u;
+    for (var f0 = 0u; f0 < p.faces; f0 += 64u) {
+        touches[lid] = tile_flag(f0 + lid, tile_lo, tile_hi);
+        workgroupBarrier();
+        for (var j = 0u; j < 64u; j++) {
+            if (touches[j] == 0u || !valid) { continue; }
+            let c = candidate(q, f0 + j);
+            if (!c.ok) { continue; }
+            if (count == p.k && c.z >= zs[count - 1u]) { continue; }
+            var at = min(count, p.k - 1u);
+            if (count < p.k) { count += 1u; }
+            while (at > 0u && zs[at - 1u] > c.z) {
+                zs[at] = zs[at - 1u];
+                ds[at] = ds[at - 1u];
+                at -= 1u;
+            }
+            zs[at] = c.z;
+            ds[at] = c.d;
         }
-        zs[at] = z;
-        ds[at] = d;
+        workgroupBarrier();
     }
+    if (!valid) { return; }
     var keep = 1.0;
     for (var i = 0u; i < count; i++) {
         keep *= 1.0 - 1.0 / (1.0 + exp(ds[i] / p.sigma));
     }
-    alpha[pix] = 1.0 - keep;
+    alpha[py * p.width + px] = 1.0 - keep;
 }
 
 // ---- Backward of L = Σ_pixels g[pixel] · α[pixel] (g = ∂L/∂α), without float atomics ----

@@ -181,6 +181,15 @@ pub fn hard_mask(
     plan.dispatch(&HARD, &[], &p, &[out, vertices, faces], g)
 }
 
+/// Workgroups of 8 × 8 pixel tiles.
+fn tiles(s: &SoftParams) -> Result<[u32; 3]> {
+    Ok([
+        check_u32("tile columns", s.width.div_ceil(8))?,
+        check_u32("tile rows", s.height.div_ceil(8))?,
+        1,
+    ])
+}
+
 /// The camera and rasteriser constants the kernel reads.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SoftParams {
@@ -229,6 +238,5 @@ pub fn soft_silhouette(
         b(s.blur),
         0,
     ]);
-    let g = grid(plan, s.width * s.height, 64)?;
-    plan.dispatch(&SPEC, &[], &p, &[alpha, vertices, faces], g)
+    plan.dispatch(&SPEC, &[], &p, &[alpha, vertices, faces], tiles(s)?)
 }
