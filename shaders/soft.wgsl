@@ -151,40 +151,19 @@ fn soft_record(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     var fs: array<u32, 128>;
     var count = 0u;
     for (var f = 0u; f < p.faces; f++) {
-        let a3 = projected(faces[3u * f]);
-        let b3 = projected(faces[3u * f + 1u]);
-        let c3 = projected(faces[3u * f + 2u]);
-        let area = cross2(a3.xy, b3.xy, c3.xy);
-        if (abs(area) < 1e-20) { continue; }
-        let w0 = cross2(b3.xy, c3.xy, q) / area;
-        let w1 = cross2(c3.xy, a3.xy, q) / area;
-        let w2 = 1.0 - w0 - w1;
-        let inside = w0 > 0.0 && w1 > 0.0 && w2 > 0.0;
-        let d2 = min(seg_d2(q, a3.xy, b3.xy), min(seg_d2(q, b3.xy, c3.xy), seg_d2(q, c3.xy, a3.xy)));
-        if (!inside && d2 > p.blur) { continue; }
-        let t0 = w0 * b3.z * c3.z;
-        let t1 = a3.z * w1 * c3.z;
-        let t2 = a3.z * b3.z * w2;
-        let den = t0 + t1 + t2;
-        if (abs(den) < 1e-30) { continue; }
-        let k0 = max(t0 / den, 0.0);
-        let k1 = max(t1 / den, 0.0);
-        let k2 = max(t2 / den, 0.0);
-        let ksum = k0 + k1 + k2;
-        if (ksum <= 0.0) { continue; }
-        let z = (k0 * a3.z + k1 * b3.z + k2 * c3.z) / ksum;
-        if (z < 0.0) { continue; }
-        if (count == p.k && z >= zs[count - 1u]) { continue; }
+        let c = candidate(q, f);
+        if (!c.ok) { continue; }
+        if (count == p.k && c.z >= zs[count - 1u]) { continue; }
         var at = min(count, p.k - 1u);
         if (count < p.k) { count += 1u; }
-        while (at > 0u && zs[at - 1u] > z) {
+        while (at > 0u && zs[at - 1u] > c.z) {
             zs[at] = zs[at - 1u];
             ds[at] = ds[at - 1u];
             fs[at] = fs[at - 1u];
             at -= 1u;
         }
-        zs[at] = z;
-        ds[at] = select(d2, -d2, inside);
+        zs[at] = c.z;
+        ds[at] = c.d;
         fs[at] = f;
     }
     // q_k = 1 − p_k; prefix products in `zs` (reused), suffix on the fly.

@@ -92,23 +92,7 @@ pub fn soft_backward(
     check_numel(plan, g_alpha, "∂L/∂α", s.width * s.height)?;
     check_numel(plan, csr_start, "vertex CSR starts", nv + 1)?;
     check_numel(plan, grad, "∂L/∂vertices", nv * 3)?;
-    let b = |x: f32| x.to_bits();
-    let params = |count: usize| -> Result<Vec<u8>> {
-        Ok(words(&[
-            check_u32("width", s.width)?,
-            check_u32("height", s.height)?,
-            check_u32("count", count)?,
-            s.faces_per_pixel as u32,
-            b(s.k[0]),
-            b(s.k[1]),
-            b(s.k[2]),
-            b(s.k[3]),
-            b(s.scale),
-            b(s.sigma),
-            b(s.blur),
-            0,
-        ]))
-    };
+    let params = |count: usize| params(s, count, s.faces_per_pixel);
     let rec = plan.temp("soft.record", &[s.width * s.height * s.faces_per_pixel * 2])?;
     let g = grid(plan, s.width * s.height, 64)?;
     plan.dispatch(
@@ -162,12 +146,20 @@ pub fn hard_mask(
         )));
     }
     check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
+    let p = params(s, nf / 3, 1)?;
+    let g = grid(plan, s.width * s.height, 64)?;
+    plan.dispatch(&HARD, &[], &p, &[out, vertices, faces], g)
+}
+
+/// The parameter block every soft entry point reads; `count` is the face count (the vertex
+/// count for `soft_vertex_grad`).
+fn params(s: &SoftParams, count: usize, k: usize) -> Result<Vec<u8>> {
     let b = |x: f32| x.to_bits();
-    let p = words(&[
+    Ok(words(&[
         check_u32("width", s.width)?,
         check_u32("height", s.height)?,
-        check_u32("faces", nf / 3)?,
-        1,
+        check_u32("count", count)?,
+        check_u32("faces per pixel", k)?,
         b(s.k[0]),
         b(s.k[1]),
         b(s.k[2]),
@@ -176,9 +168,7 @@ pub fn hard_mask(
         b(s.sigma),
         b(s.blur),
         0,
-    ]);
-    let g = grid(plan, s.width * s.height, 64)?;
-    plan.dispatch(&HARD, &[], &p, &[out, vertices, faces], g)
+    ]))
 }
 
 /// Workgroups of 8 × 8 pixel tiles.
@@ -223,20 +213,6 @@ pub fn soft_silhouette(
         )));
     }
     check_numel(plan, alpha, "silhouette", s.width * s.height)?;
-    let b = |x: f32| x.to_bits();
-    let p = words(&[
-        check_u32("width", s.width)?,
-        check_u32("height", s.height)?,
-        check_u32("faces", nf / 3)?,
-        s.faces_per_pixel as u32,
-        b(s.k[0]),
-        b(s.k[1]),
-        b(s.k[2]),
-        b(s.k[3]),
-        b(s.scale),
-        b(s.sigma),
-        b(s.blur),
-        0,
-    ]);
+    let p = params(s, nf / 3, s.faces_per_pixel)?;
     plan.dispatch(&SPEC, &[], &p, &[alpha, vertices, faces], tiles(s)?)
 }
