@@ -6,6 +6,7 @@ mod common;
 mod activation;
 mod attention;
 mod camera;
+mod contact;
 mod elementwise;
 mod golden;
 mod hand;

@@ -97,3 +97,75 @@ fn twin_gradient_matches_central_differences() {
     );
     assert!(li.abs() < 1e-12 && lc.abs() < 1e-12);
 }
+
+#[test]
+fn batch_slices_match_twin_with_weights_and_slots() {
+    use mask_loss::{MaskShape, MaskWeights, Masks};
+    let (w, h, batch, stride, slot) = (19usize, 11usize, 3usize, 5usize, 2usize);
+    let (_, target, hand, occ) = masks(w, h, 212);
+    let alphas: Vec<Vec<f32>> = (0..batch as u64).map(|b| masks(w, h, 300 + b).0).collect();
+    let flat: Vec<f32> = alphas.iter().flatten().copied().collect();
+    let t = [
+        upload("alpha", &[batch, h, w], &flat),
+        upload("target", &[h, w], &target),
+        upload("hand", &[h, w], &hand),
+        upload("occ", &[h, w], &occ),
+    ];
+    let losses = poisoned("losses", &[batch, stride]);
+    let g = poisoned("g", &[batch, h, w]);
+    let mut plan = hopgpu::PlanBuilder::new(gpu());
+    let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+    let (gv, lv) = (plan.external(&g), plan.external(&losses));
+    let masks = Masks {
+        target: v[1],
+        hand: v[2],
+        occluder: v[3],
+    };
+    let shape = MaskShape {
+        batch,
+        width: w,
+        height: h,
+    };
+    let weights = MaskWeights {
+        iou: 0.5,
+        centroid: 0.03,
+    };
+    mask_loss::mask_loss_batch(
+        &mut plan,
+        shape,
+        weights,
+        v[0],
+        masks,
+        gv,
+        lv,
+        (stride, slot),
+    )
+    .unwrap();
+    plan.build().unwrap().run(gpu()).unwrap();
+    let got_l = gpu().download(&losses).unwrap();
+    let got_g = gpu().download(&g).unwrap();
+    for (b, alpha) in alphas.iter().enumerate() {
+        let a64: Vec<f64> = alpha.iter().map(|&x| x as f64).collect();
+        // The twin's gradient is ∂(L_iou + λ L_c); with weight w on L_iou, combine two runs:
+        // ∂(w L_iou + λ L_c) = w ∂(L_iou + 0) + ∂(0 + λ L_c) via λ = 0 and linearity.
+        let (li, lc, g_iou) = cpu::mask_loss(w, 0.0, &a64, &target, &hand, &occ);
+        let (_, _, g_both) = cpu::mask_loss(w, 0.03, &a64, &target, &hand, &occ);
+        let want: Vec<f32> = g_iou
+            .iter()
+            .zip(&g_both)
+            .map(|(gi, gb)| (0.5 * gi + (gb - gi)) as f32)
+            .collect();
+        assert_close(
+            &format!("batch {b} losses"),
+            &got_l[b * stride + slot..b * stride + slot + 2],
+            &[li as f32, lc as f32],
+            1e-4,
+        );
+        assert_close(
+            &format!("batch {b} gradient"),
+            &got_g[b * w * h..(b + 1) * w * h],
+            &want,
+            1e-4,
+        );
+    }
+}

@@ -3,14 +3,19 @@
 //   b'  = target · (1 − occ)
 //   L_iou = 1 − Σ a'b' / Σ (a' + b' − a'b')      (soft IoU)
 //   L_c   = ‖centroid(a') − centroid(b')‖        (pixels; pixel centres at (j + ½, i + ½))
-//   `mask_sums`: one workgroup reduces the sums; `mask_grad`: per pixel ∂(L_iou + λ L_c)/∂α,
-//   and pixel 0 writes (L_iou, L_c).
+//   `mask_sums`: one workgroup per silhouette reduces the sums; `mask_grad`: per pixel
+//   ∂(w L_iou + λ L_c)/∂α, and pixel 0 writes (L_iou, L_c) unweighted at
+//   losses[b · stride + slot ..]. α and ∂L/∂α are [B, H, W]; the masks [H, W] are shared.
 
 struct Params {
     width: u32,
     height: u32,
     lambda: f32,
-    _pad: u32,
+    weight: f32,
+    stride: u32,
+    slot: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -26,13 +31,15 @@ var<workgroup> part: array<array<f32, 8>, 256>;
 
 // (I, U, Σa', Σa'x, Σa'y, Σb', Σb'x, Σb'y)
 @compute @workgroup_size(256)
-fn mask_sums(@builtin(local_invocation_index) lid: u32) {
+fn mask_sums(@builtin(workgroup_id) wg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32) {
     var acc: array<f32, 8>;
     for (var k = 0u; k < 8u; k++) { acc[k] = 0.0; }
     let n = p.width * p.height;
+    let base = wg.x * n;
     for (var i = lid; i < n; i += 256u) {
         let keep = 1.0 - occ[i];
-        let a = max(alpha[i] - hand[i], 0.0) * keep;
+        let a = max(alpha[base + i] - hand[i], 0.0) * keep;
         let b = target_mask[i] * keep;
         let x = f32(i % p.width) + 0.5;
         let y = f32(i / p.width) + 0.5;
@@ -53,7 +60,7 @@ fn mask_sums(@builtin(local_invocation_index) lid: u32) {
         }
         workgroupBarrier();
     }
-    if (lid < 8u) { out[lid] = part[0][lid]; }
+    if (lid < 8u) { out[wg.x * 8u + lid] = part[0][lid]; }
 }
 
 @compute @workgroup_size(64)
@@ -62,23 +69,24 @@ fn mask_grad(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     let i = (wg.y * nwg.x + wg.x) * 64u + lid;
     let n = p.width * p.height;
     if (i >= n) { return; }
-    let inter = sums_in[0];
-    let uni = max(sums_in[1], 1e-12);
-    let sa = max(sums_in[2], 1e-12);
-    let ca = vec2<f32>(sums_in[3], sums_in[4]) / sa;
-    let cb = vec2<f32>(sums_in[6], sums_in[7]) / max(sums_in[5], 1e-12);
+    let s = wg.z * 8u;
+    let inter = sums_in[s];
+    let uni = max(sums_in[s + 1u], 1e-12);
+    let sa = max(sums_in[s + 2u], 1e-12);
+    let ca = vec2<f32>(sums_in[s + 3u], sums_in[s + 4u]) / sa;
+    let cb = vec2<f32>(sums_in[s + 6u], sums_in[s + 7u]) / max(sums_in[s + 5u], 1e-12);
     let dc = ca - cb;
     let dist = length(dc);
     if (i == 0u) {
-        losses[0] = 1.0 - inter / uni;
-        losses[1] = dist;
+        losses[wg.z * p.stride + p.slot] = 1.0 - inter / uni;
+        losses[wg.z * p.stride + p.slot + 1u] = dist;
     }
     let keep = 1.0 - occ[i];
     let b = target_mask[i] * keep;
     let x = vec2<f32>(f32(i % p.width) + 0.5, f32(i / p.width) + 0.5);
     // ∂L_iou/∂a' = −(b U − I (1 − b)) / U²;  ∂L_c/∂a' = (dc / |dc|) · (x − ca) / Σa'.
-    var g = -(b * uni - inter * (1.0 - b)) / (uni * uni);
+    var g = -p.weight * (b * uni - inter * (1.0 - b)) / (uni * uni);
     if (dist > 0.0) { g += p.lambda * dot(dc / dist, (x - ca) / sa); }
-    let unclamped = alpha[i] - hand[i] > 0.0;
-    out[i] = select(0.0, g * keep, unclamped);
+    let unclamped = alpha[wg.z * n + i] - hand[i] > 0.0;
+    out[wg.z * n + i] = select(0.0, g * keep, unclamped);
 }

@@ -3,7 +3,7 @@
 //! distance between the two masks' centroids (pixels); and its gradient with respect to α.
 
 use super::{check_f32, check_numel, check_u32, grid, words};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 
 /// `shaders/mask_loss.wgsl`.
@@ -38,38 +38,124 @@ pub fn mask_loss(
     g_alpha: Value,
     losses: Value,
 ) -> Result<()> {
+    let shape = MaskShape {
+        batch: 1,
+        width,
+        height,
+    };
+    let masks = Masks {
+        target,
+        hand,
+        occluder,
+    };
+    let weights = MaskWeights {
+        iou: 1.0,
+        centroid: lambda,
+    };
+    mask_loss_batch(plan, shape, weights, alpha, masks, g_alpha, losses, (2, 0))
+}
+
+/// Batch and image size of [`mask_loss_batch`].
+#[derive(Clone, Copy, Debug)]
+pub struct MaskShape {
+    pub batch: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// The target masks [H, W], shared by every silhouette of the batch (values in [0, 1]).
+#[derive(Clone, Copy, Debug)]
+pub struct Masks {
+    pub target: Value,
+    /// Subtracted from the silhouette (clamped at 0): zeros when rendering the hand itself.
+    pub hand: Value,
+    /// Pixels excluded from both masks.
+    pub occluder: Value,
+}
+
+/// Weights of the two terms in the gradient.
+#[derive(Clone, Copy, Debug)]
+pub struct MaskWeights {
+    /// Of L_iou.
+    pub iou: f32,
+    /// λ, of L_c (pixels).
+    pub centroid: f32,
+}
+
+/// `alpha` [B, H, W] → `g_alpha` [B, H, W] = ∂(w L_iou + λ L_c)/∂α and, per silhouette b, the
+/// unweighted (L_iou, L_c) at `losses`[b · stride + slot] and [… + 1] (`at` = (stride, slot)).
+/// Two dispatches; no readback.
+#[allow(clippy::too_many_arguments)]
+pub fn mask_loss_batch(
+    plan: &mut PlanBuilder,
+    shape: MaskShape,
+    weights: MaskWeights,
+    alpha: Value,
+    masks: Masks,
+    g_alpha: Value,
+    losses: Value,
+    at: (usize, usize),
+) -> Result<()> {
+    let MaskShape {
+        batch,
+        width,
+        height,
+    } = shape;
     let n = width * height;
-    for (v, role) in [
-        (alpha, "silhouette"),
-        (target, "target mask"),
-        (hand, "hand mask"),
-        (occluder, "occluder mask"),
-        (g_alpha, "∂L/∂α"),
+    for (v, role, count) in [
+        (alpha, "silhouette", batch * n),
+        (masks.target, "target mask", n),
+        (masks.hand, "hand mask", n),
+        (masks.occluder, "occluder mask", n),
+        (g_alpha, "∂L/∂α", batch * n),
     ] {
         check_f32(plan, v, role)?;
-        check_numel(plan, v, role, n)?;
+        check_numel(plan, v, role, count)?;
     }
-    check_numel(plan, losses, "mask losses", 2)?;
+    let (stride, slot) = at;
+    if slot + 2 > stride || batch == 0 {
+        return Err(Error::Invalid(format!(
+            "mask loss: slots {slot}..{} do not fit a loss row of {stride} (batch {batch})",
+            slot + 2
+        )));
+    }
+    check_numel(plan, losses, "losses", batch * stride)?;
     let p = words(&[
         check_u32("width", width)?,
         check_u32("height", height)?,
-        lambda.to_bits(),
+        weights.centroid.to_bits(),
+        weights.iou.to_bits(),
+        check_u32("loss stride", stride)?,
+        check_u32("loss slot", slot)?,
+        0,
         0,
     ]);
-    let sums = plan.temp("mask_loss.sums", &[8])?;
+    let sums = plan.temp("mask_loss.sums", &[batch * 8])?;
     plan.dispatch(
         &SUMS,
         &[],
         &p,
-        &[sums, alpha, target, hand, occluder],
-        [1, 1, 1],
+        &[sums, alpha, masks.target, masks.hand, masks.occluder],
+        [check_u32("batch", batch)?, 1, 1],
     )?;
-    let g = grid(plan, n, 64)?;
+    let mut g = grid(plan, n, 64)?;
+    if g[2] != 1 {
+        return Err(Error::Invalid(format!("mask loss: {n} pixels is too many")));
+    }
+    g[2] = check_u32("batch", batch)?;
     plan.dispatch(
         &GRAD,
         &[],
         &p,
-        &[g_alpha, losses, alpha, target, hand, occluder, sums],
+        &[
+            g_alpha,
+            losses,
+            alpha,
+            masks.target,
+            masks.hand,
+            masks.occluder,
+            sums,
+        ],
         g,
     )
 }

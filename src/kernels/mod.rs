@@ -12,6 +12,7 @@ use crate::gpu::{grid_1d, PlanBuilder, Value};
 pub mod activation;
 pub mod attention;
 pub mod camera;
+pub mod contact;
 pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
