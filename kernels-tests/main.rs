@@ -23,6 +23,7 @@ mod object_pose;
 mod patch_embed;
 mod plan;
 mod preprocess;
+mod prior;
 mod resize;
 mod rotations;
 mod sdf;

@@ -23,6 +23,7 @@ pub mod matmul;
 pub mod object_pose;
 pub mod patch_embed;
 pub mod preprocess;
+pub mod prior;
 pub mod resize;
 pub mod rotations;
 pub mod sdf;
