@@ -14,6 +14,7 @@ mod layernorm;
 mod layout;
 mod linear;
 mod mano;
+mod mano_backward;
 mod mask_loss;
 mod matmul;
 mod nn;

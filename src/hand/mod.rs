@@ -7,7 +7,10 @@ pub mod model;
 pub mod rotations;
 pub mod synthetic;
 
-pub use mano::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoOutputs};
+pub use mano::{
+    backward_cpu, forward_cpu, forward_cpu_f64, HandPose, ManoGrads, ManoGradsHost, ManoInputs,
+    ManoLayer, ManoOutputs,
+};
 pub use model::{ManoModel, Side};
 pub use synthetic::synthetic_hand;
 

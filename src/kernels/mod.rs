@@ -17,6 +17,7 @@ pub mod layernorm;
 pub mod layout;
 pub mod linear;
 pub mod mano;
+pub mod mano_backward;
 pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
@@ -41,6 +42,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("linear", linear::SOURCE),
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
     ("mano", mano::SOURCE),
+    ("mano_backward", mano_backward::SOURCE),
     ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
