@@ -1,10 +1,12 @@
-//! MANO forward throughput on the GPU: hands per second at batch 1, 64 and 1024 (one plan per
-//! batch, one submit per forward, inputs resident). `name value unit` lines, adapter first.
+//! MANO throughput on the GPU: hands per second at batch 1, 64 and 1024 of the forward, and of
+//! the forward + backward (∂L/∂vertices, ∂L/∂joints → ∂L/∂pose, ∂L/∂transl) — one plan per
+//! batch, one submit per run, inputs resident. `name value unit` lines, adapter first.
 //!
 //! `cargo bench --bench mano` (add `-- quick` for fewer iterations).
 
 use std::time::Instant;
 
+use hopgpu::gpu::Plan;
 use hopgpu::hand::{synthetic_hand, HandPose, ManoInputs, ManoLayer, Side};
 use hopgpu::{Gpu, PlanBuilder};
 
@@ -45,19 +47,8 @@ fn main() -> hopgpu::Result<()> {
         )?;
         plan.keep(out.vertices);
         let plan = plan.build()?;
-        for _ in 0..2 {
-            plan.run(&gpu)?;
-        }
         let iters = if quick { 3 } else { 20 };
-        let mut times: Vec<f64> = Vec::with_capacity(iters);
-        for _ in 0..iters {
-            let s = Instant::now();
-            plan.run(&gpu)?;
-            times.push(s.elapsed().as_secs_f64());
-        }
-        times.sort_by(f64::total_cmp);
-        let p50 = times[times.len() / 2];
-        let p95 = times[((times.len() - 1) as f64 * 0.95).round() as usize];
+        let (p50, p95) = time(&gpu, &plan, iters)?;
         if let Some(profile) = plan.last_profile() {
             eprintln!(
                 "batch {batch}, GPU time per kernel (HOPGPU_PROFILE=1):\n{}",
@@ -71,6 +62,71 @@ fn main() -> hopgpu::Result<()> {
             p95 * 1e3,
             plan.dispatch_count()
         );
+        // Forward + backward (∂L/∂vertices and ∂L/∂joints given) in one plan, one submit.
+        let gv: Vec<f32> = (0..batch * 778 * 3)
+            .map(|i| ((i * 13) % 17) as f32 * 0.1 - 0.8)
+            .collect();
+        let g_in = [
+            gpu.upload("∂L/∂vertices", &[batch, 778, 3], &gv)?,
+            gpu.upload("∂L/∂joints", &[batch, 16, 3], &vec![0.1; batch * 48])?,
+        ];
+        let mut plan = PlanBuilder::new(&gpu);
+        let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+        let (gvv, gjv) = (plan.external(&g_in[0]), plan.external(&g_in[1]));
+        let out = layer.forward(
+            &mut plan,
+            HandPose::AxisAngle,
+            false,
+            batch,
+            &ManoInputs {
+                betas: v[0],
+                global_orient: v[1],
+                hand_pose: v[2],
+                transl: v[3],
+            },
+        )?;
+        let grads = layer.backward(&mut plan, batch, &out, gvv, Some(gjv))?;
+        for x in [
+            out.vertices,
+            grads.global_orient,
+            grads.hand_pose,
+            grads.transl,
+        ] {
+            plan.keep(x);
+        }
+        let plan = plan.build()?;
+        let (p50, p95) = time(&gpu, &plan, iters)?;
+        if let Some(profile) = plan.last_profile() {
+            eprintln!(
+                "batch {batch}, forward + backward, GPU time per kernel:\n{}",
+                profile.table()
+            );
+        }
+        println!(
+            "mano_forward_backward_batch{batch} {:.0} hands/s (p50 {:.3} ms, p95 {:.3} ms, {} dispatches)",
+            batch as f64 / p50,
+            p50 * 1e3,
+            p95 * 1e3,
+            plan.dispatch_count()
+        );
     }
     Ok(())
+}
+
+/// (P50, P95) seconds of `iters` timed runs after two warm-up runs.
+fn time(gpu: &Gpu, plan: &Plan, iters: usize) -> hopgpu::Result<(f64, f64)> {
+    for _ in 0..2 {
+        plan.run(gpu)?;
+    }
+    let mut times: Vec<f64> = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let s = Instant::now();
+        plan.run(gpu)?;
+        times.push(s.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    Ok((
+        times[times.len() / 2],
+        times[((times.len() - 1) as f64 * 0.95).round() as usize],
+    ))
 }
