@@ -23,6 +23,7 @@ mod patch_embed;
 mod plan;
 mod preprocess;
 mod resize;
+mod rigid;
 mod rotations;
 mod sdf;
 mod shaders;

@@ -23,6 +23,7 @@ pub mod object_pose;
 pub mod patch_embed;
 pub mod preprocess;
 pub mod resize;
+pub mod rigid;
 pub mod rotations;
 pub mod sdf;
 pub mod soft;
@@ -47,6 +48,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("patch_embed", patch_embed::SOURCE),
     ("preprocess", preprocess::SOURCE),
     ("resize", resize::SOURCE),
+    ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
     ("soft", soft::SOURCE),
@@ -133,6 +135,17 @@ pub(crate) fn row_lanes(plan: &PlanBuilder) -> f64 {
         1.0
     } else {
         256.0
+    }
+}
+
+/// Lanes per hypothesis for the per-hypothesis reductions of EC-fit (`rigid`, `sdf_grid`): 16
+/// on CPU adapters (llvmpipe runs a workgroup's SIMD groups one after another and pays for each
+/// barrier; measured 1.2–2× faster than 64), 128 elsewhere.
+pub(crate) fn hypothesis_lanes(plan: &PlanBuilder) -> u32 {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        16
+    } else {
+        128
     }
 }
 
