@@ -26,6 +26,7 @@ mod resize;
 mod rigid;
 mod rotations;
 mod sdf;
+mod sdf_grid;
 mod shaders;
 mod soft;
 mod softmax;

@@ -26,6 +26,7 @@ pub mod resize;
 pub mod rigid;
 pub mod rotations;
 pub mod sdf;
+pub mod sdf_grid;
 pub mod soft;
 pub mod softmax;
 pub mod subdivide;
@@ -51,6 +52,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
+    ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
