@@ -19,6 +19,7 @@ mod matmul;
 mod nn;
 mod object;
 mod object_pose;
+mod optim;
 mod patch_embed;
 mod plan;
 mod preprocess;

@@ -20,6 +20,7 @@ pub mod mano;
 pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
+pub mod optim;
 pub mod patch_embed;
 pub mod preprocess;
 pub mod resize;
@@ -46,6 +47,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
+    ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("preprocess", preprocess::SOURCE),
     ("resize", resize::SOURCE),
