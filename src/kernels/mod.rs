@@ -22,12 +22,15 @@ pub mod mano_backward;
 pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
+pub mod optim;
 pub mod patch_embed;
 pub mod preprocess;
 pub mod prior;
 pub mod resize;
+pub mod rigid;
 pub mod rotations;
 pub mod sdf;
+pub mod sdf_grid;
 pub mod soft;
 pub mod softmax;
 pub mod subdivide;
@@ -48,11 +51,14 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
+    ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("preprocess", preprocess::SOURCE),
     ("resize", resize::SOURCE),
+    ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
+    ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
@@ -137,6 +143,17 @@ pub(crate) fn row_lanes(plan: &PlanBuilder) -> f64 {
         1.0
     } else {
         256.0
+    }
+}
+
+/// Lanes per hypothesis for the per-hypothesis reductions of EC-fit (`rigid`, `sdf_grid`): 16
+/// on CPU adapters (llvmpipe runs a workgroup's SIMD groups one after another and pays for each
+/// barrier; measured 1.2–2× faster than 64), 128 elsewhere.
+pub(crate) fn hypothesis_lanes(plan: &PlanBuilder) -> u32 {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        16
+    } else {
+        128
     }
 }
 
