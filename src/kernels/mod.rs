@@ -26,6 +26,8 @@ pub mod resize;
 pub mod rotations;
 pub mod sdf;
 pub mod soft;
+pub mod soft_bin;
+pub mod soft_grad;
 pub mod softmax;
 pub mod subdivide;
 
@@ -50,6 +52,9 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
     ("soft", soft::SOURCE),
+    ("soft_bin", soft_bin::SOURCE),
+    ("soft_common", soft::COMMON_SOURCE),
+    ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
 ];

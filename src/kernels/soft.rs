@@ -1,45 +1,183 @@
-//! Soft silhouette on the GPU (PyTorch3D semantics; settings and units in `render::soft`):
-//! the forward, and the backward of L = Σ g·α in three atomic-free passes (record each pixel's
-//! kept faces with ∂L/∂d, gather per face, sum per vertex).
+//! Soft silhouette on the GPU (PyTorch3D semantics; settings and units in `render::soft`): the
+//! forward over screen-tile face lists ([`super::soft_bin`]), for B meshes that share one face
+//! list in one dispatch per pass, and the hard mask over the same binning. The backward is in
+//! [`super::soft_grad`] (re-exported here).
+//!
+//! Shaders: `soft_common.wgsl` is a prelude (parameter block, face records, the candidate
+//! test) put in front of `soft_bin.wgsl`, `soft.wgsl` and `soft_grad.wgsl`, so the three
+//! families share one candidate test.
 
-use super::{check_f32, check_numel, check_u32, grid, numel, words};
+pub use super::soft_grad::{soft_backward, soft_backward_batch};
+
+use super::soft_bin::{bin_faces, Bins};
+use super::{check_f32, check_numel, check_u32, numel, words};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
 
-/// `shaders/soft.wgsl`.
-pub const SOURCE: &str = include_str!("../../shaders/soft.wgsl");
+/// `shaders/soft_common.wgsl`, the prelude of the soft families (no entry points).
+pub const COMMON_SOURCE: &str = include_str!("../../shaders/soft_common.wgsl");
 
-const SPEC: KernelSpec = KernelSpec {
+/// `shaders/soft.wgsl` behind the prelude.
+pub const SOURCE: &str = concat!(
+    include_str!("../../shaders/soft_common.wgsl"),
+    include_str!("../../shaders/soft.wgsl")
+);
+
+use Access::{Read as R, ReadWrite as W, Uniform as U};
+/// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill.
+const FORWARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
     entry: "soft_silhouette",
-    bindings: &[
-        Access::Uniform,
-        Access::ReadWrite,
-        Access::Read,
-        Access::Read,
-    ],
+    bindings: &[U, W, R, W, R, R, W, W],
+};
+const SELECT: KernelSpec = KernelSpec {
+    family: "soft",
+    source: SOURCE,
+    entry: "soft_select",
+    ..FORWARD
+};
+const HARD: KernelSpec = KernelSpec {
+    family: "soft",
+    source: SOURCE,
+    entry: "hard_mask",
+    bindings: &[U, W, R, W, R, R],
 };
 
-use Access::{Read as R, ReadWrite as W, Uniform as U, Unused as X};
-const RECORD: KernelSpec = KernelSpec {
-    family: "soft",
-    source: SOURCE,
-    entry: "soft_record",
-    bindings: &[U, X, R, R, R, W],
-};
-const FACE_GRAD: KernelSpec = KernelSpec {
-    family: "soft",
-    source: SOURCE,
-    entry: "soft_face_grad",
-    bindings: &[U, W, R, R, X, X, R],
-};
-const VERTEX_GRAD: KernelSpec = KernelSpec {
-    family: "soft",
-    source: SOURCE,
-    entry: "soft_vertex_grad",
-    bindings: &[U, W, R, X, X, X, R, R, R],
-};
+/// The largest `faces_per_pixel` the kernels take (soft_select's buffer holds twice as many).
+pub const MAX_FACES_PER_PIXEL: usize = 128;
+
+/// The camera and rasteriser constants the kernels read.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SoftParams {
+    pub width: usize,
+    pub height: usize,
+    pub faces_per_pixel: usize,
+    /// fx, fy, cx, cy in pixels.
+    pub k: [f32; 4],
+    /// NDC units per pixel, 2 / min(H, W).
+    pub scale: f32,
+    /// σ and blur radius in squared NDC units.
+    pub sigma: f32,
+    pub blur: f32,
+    /// Entries per mesh in the screen-tile face lists; `None` for
+    /// [`super::soft_bin::default_capacity`]. Tiles whose list does not fit are searched over
+    /// all faces (slower, same result).
+    pub bin_capacity: Option<usize>,
+}
+
+/// What the backward of a forward needs: the forward's inputs, its projected faces and its
+/// per-pixel state.
+#[derive(Clone, Copy, Debug)]
+pub struct SoftForward {
+    pub params: SoftParams,
+    pub batch: usize,
+    pub vertices: Value,
+    pub faces: Value,
+    /// [B, F, 12]: the face records of the forward's binning (`soft_bin::Bins::records`).
+    pub records: Value,
+    /// [B, H, W, 3]: Π (1 − p) over the kept candidates, then the depth key and face index of
+    /// the k-th nearest candidate as u32 bits (`u32::MAX` twice where every candidate is kept).
+    pub state: Value,
+}
+
+/// `vertices` [V, 3] (camera frame, metres) and `faces` (u32 words, see
+/// `kernels::sdf::face_words`) → `alpha` [H, W]. Batch 1 of [`soft_silhouette_batch`].
+pub fn soft_silhouette(
+    plan: &mut PlanBuilder,
+    s: &SoftParams,
+    vertices: Value,
+    faces: Value,
+    alpha: Value,
+) -> Result<()> {
+    soft_silhouette_batch(plan, s, 1, vertices, faces, alpha).map(|_| ())
+}
+
+/// B meshes sharing one face list: `vertices` [B, V, 3] → `alpha` [B, H, W], in one dispatch
+/// per pass (bin, scan, fill, rasterise, pixels with more than k candidates). Returns the
+/// handle that [`soft_backward_batch`] takes.
+pub fn soft_silhouette_batch(
+    plan: &mut PlanBuilder,
+    s: &SoftParams,
+    batch: usize,
+    vertices: Value,
+    faces: Value,
+    alpha: Value,
+) -> Result<SoftForward> {
+    let bins = bin_faces(plan, s, batch, vertices, faces)?;
+    if s.faces_per_pixel == 0 || s.faces_per_pixel > MAX_FACES_PER_PIXEL {
+        return Err(Error::Invalid(format!(
+            "soft silhouette: faces_per_pixel {} (1..={MAX_FACES_PER_PIXEL})",
+            s.faces_per_pixel
+        )));
+    }
+    let pixels = batch * s.width * s.height;
+    check_numel(plan, alpha, "silhouette", pixels)?;
+    check_f32(plan, alpha, "silhouette")?;
+    let state = plan.temp("soft.state", &[batch, s.height, s.width, 3])?;
+    let spill = plan.temp("soft.spill", &[pixels])?;
+    let lanes = lanes(plan);
+    let values = [
+        alpha,
+        bins.records,
+        bins.counts,
+        bins.offsets,
+        bins.lists,
+        state,
+        spill,
+    ];
+    plan.dispatch(
+        &FORWARD,
+        &[("LANES", lanes as f64)],
+        &bins.params,
+        &values,
+        tile_grid(plan, &bins, lanes)?,
+    )?;
+    // Persistent invocations: enough to spread the spill list, few enough to start cheaply.
+    let groups = check_u32("spill workgroups", pixels.div_ceil(lanes).min(256))?;
+    plan.dispatch(
+        &SELECT,
+        &[("LANES", lanes as f64)],
+        &bins.params,
+        &values,
+        [groups, 1, 1],
+    )?;
+    Ok(SoftForward {
+        params: *s,
+        batch,
+        vertices,
+        faces,
+        records: bins.records,
+        state,
+    })
+}
+
+/// Hard rasterisation: `out` [H, W, 3] = (coverage 0/1, nearest face id as u32 bits —
+/// `u32::MAX` where empty —, depth in metres), over screen tiles binned without blur. Only
+/// `width`, `height`, `k` (intrinsics), `scale` and `bin_capacity` of `s` are used.
+pub fn hard_mask(
+    plan: &mut PlanBuilder,
+    s: &SoftParams,
+    vertices: Value,
+    faces: Value,
+    out: Value,
+) -> Result<()> {
+    let s = SoftParams {
+        blur: 0.0,
+        faces_per_pixel: 1,
+        ..*s
+    };
+    let bins = bin_faces(plan, &s, 1, vertices, faces)?;
+    check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
+    let lanes = lanes(plan);
+    plan.dispatch(
+        &HARD,
+        &[("LANES", lanes as f64)],
+        &bins.params,
+        &[out, bins.records, bins.counts, bins.offsets, bins.lists],
+        tile_grid(plan, &bins, lanes)?,
+    )
+}
 
 /// For each vertex, the (face · 3 + corner) slots where it appears, as CSR (`start` has V + 1
 /// entries) — both as u32 words in f32 tensors for [`soft_backward`].
@@ -67,99 +205,50 @@ pub fn vertex_corners(faces: &[[u32; 3]], num_verts: usize) -> (Vec<f32>, Vec<f3
     )
 }
 
-/// ∂L/∂vertices [V, 3] for L = Σ `g_alpha`[pixel] · α[pixel] (`g_alpha` [H, W]), with the CSR
-/// from [`vertex_corners`]. Records intermediates of H·W·k·2 and F·6 floats.
-#[allow(clippy::too_many_arguments)]
-pub fn soft_backward(
-    plan: &mut PlanBuilder,
-    s: &SoftParams,
-    vertices: Value,
-    faces: Value,
-    csr_start: Value,
-    corners: Value,
-    g_alpha: Value,
-    grad: Value,
-) -> Result<()> {
-    check_f32(plan, vertices, "vertices")?;
-    let nv = numel(plan, vertices) / 3;
-    let nf = numel(plan, faces) / 3;
-    if nf == 0 || s.faces_per_pixel == 0 || s.faces_per_pixel > 128 {
-        return Err(Error::Invalid(format!(
-            "soft silhouette backward: {nf} faces, faces_per_pixel {}",
-            s.faces_per_pixel
-        )));
+/// Invocations per workgroup of the tile passes: 8 (one SIMD vector, one tile) on CPU
+/// adapters, where every face load is paid per lane of a vector; 64 (8 tiles) on GPUs.
+pub(crate) fn lanes(plan: &PlanBuilder) -> usize {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        8
+    } else {
+        64
     }
-    check_numel(plan, g_alpha, "∂L/∂α", s.width * s.height)?;
-    check_numel(plan, csr_start, "vertex CSR starts", nv + 1)?;
-    check_numel(plan, grad, "∂L/∂vertices", nv * 3)?;
-    let params = |count: usize| params(s, count, s.faces_per_pixel);
-    let rec = plan.temp("soft.record", &[s.width * s.height * s.faces_per_pixel * 2])?;
-    let g = grid(plan, s.width * s.height, 64)?;
-    plan.dispatch(
-        &RECORD,
-        &[],
-        &params(nf)?,
-        &[vertices, faces, g_alpha, rec],
-        g,
-    )?;
-    let face_grad = plan.temp("soft.face_grad", &[nf * 6])?;
-    let g = grid(plan, nf, 64)?;
-    plan.dispatch(
-        &FACE_GRAD,
-        &[],
-        &params(nf)?,
-        &[face_grad, vertices, faces, rec],
-        g,
-    )?;
-    let g = grid(plan, nv, 64)?;
-    plan.dispatch(
-        &VERTEX_GRAD,
-        &[],
-        &params(nv)?,
-        &[grad, vertices, face_grad, csr_start, corners],
-        g,
-    )
 }
 
-const HARD: KernelSpec = KernelSpec {
-    family: "soft",
-    source: SOURCE,
-    entry: "hard_mask",
-    bindings: &[U, W, R, R],
-};
-
-/// Hard rasterisation: `out` [H, W, 3] = (coverage 0/1, nearest face id as u32 bits —
-/// `u32::MAX` where empty —, depth in metres). Only `width`, `height`, `k` (intrinsics) and
-/// `scale` of `s` are used.
-pub fn hard_mask(
-    plan: &mut PlanBuilder,
-    s: &SoftParams,
-    vertices: Value,
-    faces: Value,
-    out: Value,
-) -> Result<()> {
-    check_f32(plan, vertices, "vertices")?;
-    let nf = numel(plan, faces);
-    if nf % 3 != 0 || nf == 0 {
+/// Workgroups of the tile passes: (tiles / (lanes / 8), 1, B).
+fn tile_grid(plan: &PlanBuilder, bins: &Bins, lanes: usize) -> Result<[u32; 3]> {
+    let tiles = bins.tiles[0] * bins.tiles[1];
+    let g = [
+        check_u32("tile workgroups", tiles.div_ceil(lanes / 8))?,
+        1,
+        check_u32("batch", bins.batch)?,
+    ];
+    let max = plan.gpu().limits().max_compute_workgroups_per_dimension;
+    if g[0] > max || g[2] > max {
         return Err(Error::Invalid(format!(
-            "hard mask: {nf} face words (need triples)"
+            "soft rasteriser: {tiles} tiles of 8 × 8 pixels × batch {} exceeds the adapter's \
+             {max} workgroups per dimension",
+            bins.batch
         )));
     }
-    check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
-    let p = params(s, nf / 3, 1)?;
-    let g = grid(plan, s.width * s.height, 64)?;
-    plan.dispatch(&HARD, &[], &p, &[out, vertices, faces], g)
+    Ok(g)
 }
 
-/// The parameter block every soft entry point reads; `count` is the face count (the vertex
-/// count for `soft_vertex_grad`).
-fn params(s: &SoftParams, count: usize, k: usize) -> Result<Vec<u8>> {
+/// The parameter block of every soft entry point (`Params` in soft_common.wgsl).
+pub(crate) fn params(
+    s: &SoftParams,
+    batch: usize,
+    faces: usize,
+    verts: usize,
+    tiles: [usize; 2],
+    capacity: usize,
+) -> Result<Vec<u8>> {
     let b = |x: f32| x.to_bits();
     Ok(words(&[
         check_u32("width", s.width)?,
         check_u32("height", s.height)?,
-        check_u32("count", count)?,
-        check_u32("faces per pixel", k)?,
+        check_u32("faces", faces)?,
+        check_u32("faces per pixel", s.faces_per_pixel)?,
         b(s.k[0]),
         b(s.k[1]),
         b(s.k[2]),
@@ -167,52 +256,24 @@ fn params(s: &SoftParams, count: usize, k: usize) -> Result<Vec<u8>> {
         b(s.scale),
         b(s.sigma),
         b(s.blur),
-        0,
+        check_u32("vertices", verts)?,
+        check_u32("tile columns", tiles[0])?,
+        check_u32("tile rows", tiles[1])?,
+        check_u32("list capacity", capacity)?,
+        check_u32("batch", batch)?,
     ]))
 }
 
-/// Workgroups of 8 × 8 pixel tiles.
-fn tiles(s: &SoftParams) -> Result<[u32; 3]> {
-    Ok([
-        check_u32("tile columns", s.width.div_ceil(8))?,
-        check_u32("tile rows", s.height.div_ceil(8))?,
-        1,
-    ])
-}
-
-/// The camera and rasteriser constants the kernel reads.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SoftParams {
-    pub width: usize,
-    pub height: usize,
-    pub faces_per_pixel: usize,
-    /// fx, fy, cx, cy in pixels.
-    pub k: [f32; 4],
-    /// NDC units per pixel, 2 / min(H, W).
-    pub scale: f32,
-    /// σ and blur radius in squared NDC units.
-    pub sigma: f32,
-    pub blur: f32,
-}
-
-/// `vertices` [V, 3] (camera frame) and `faces` (u32 words, see `kernels::sdf::face_words`)
-/// → `alpha` [H, W].
-pub fn soft_silhouette(
-    plan: &mut PlanBuilder,
-    s: &SoftParams,
-    vertices: Value,
-    faces: Value,
-    alpha: Value,
-) -> Result<()> {
+/// Vertices per mesh of `vertices` [B, V, 3], checked.
+pub(crate) fn verts_per_mesh(plan: &PlanBuilder, vertices: Value, batch: usize) -> Result<usize> {
     check_f32(plan, vertices, "vertices")?;
-    let nf = numel(plan, faces);
-    if nf % 3 != 0 || nf == 0 || s.faces_per_pixel == 0 || s.faces_per_pixel > 128 {
-        return Err(Error::Invalid(format!(
-            "soft silhouette: {nf} face words (need triples) and faces_per_pixel {} (1..=128)",
-            s.faces_per_pixel
-        )));
+    let n = numel(plan, vertices);
+    if batch == 0 || n % (3 * batch) != 0 || n == 0 {
+        return Err(Error::shape(
+            format!("vertices `{}`", plan.name(vertices)),
+            format!("[{batch}, V, 3]"),
+            format!("{:?}", plan.shape(vertices)),
+        ));
     }
-    check_numel(plan, alpha, "silhouette", s.width * s.height)?;
-    let p = params(s, nf / 3, s.faces_per_pixel)?;
-    plan.dispatch(&SPEC, &[], &p, &[alpha, vertices, faces], tiles(s)?)
+    Ok(n / (3 * batch))
 }

@@ -49,6 +49,7 @@ impl SoftSettings {
             scale: self.ndc2_per_px2().sqrt() as f32,
             sigma: self.sigma_ndc2,
             blur: self.blur_radius_ndc,
+            bin_capacity: None,
         }
     }
 
