@@ -32,6 +32,8 @@ pub mod rotations;
 pub mod sdf;
 pub mod sdf_grid;
 pub mod soft;
+pub mod soft_bin;
+pub mod soft_grad;
 pub mod softmax;
 pub mod subdivide;
 
@@ -60,6 +62,9 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("sdf", sdf::SOURCE),
     ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
+    ("soft_bin", soft_bin::SOURCE),
+    ("soft_common", soft::COMMON_SOURCE),
+    ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
 ];
