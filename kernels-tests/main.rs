@@ -8,6 +8,7 @@ mod attention;
 mod camera;
 mod contact;
 mod elementwise;
+mod fit;
 mod golden;
 mod hand;
 mod hopformer;

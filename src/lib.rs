@@ -5,6 +5,7 @@
 //! project folder for the map of the house.
 
 pub mod error;
+pub mod fit;
 pub mod gpu;
 pub mod hand;
 pub mod hopformer;

@@ -2,10 +2,10 @@
 //! values", following Jiang et al. 2021): per-frame maximum penetration depth and penetration
 //! volume.
 //!
-//! **The computation itself is pending**: it will come from the GPU kernels of the rendering
-//! work (signed distances / voxelisation of the hand inside the object). This module only
-//! takes the per-frame values those kernels produce and turns them into series that aggregate
-//! like every other metric (NaN-mean over the valid frames of all sequences).
+//! [`add_penetration_from_meshes`] measures both on the GPU from posed meshes
+//! (`render::penetration`: signed distances by the winding number, the object voxelised at
+//! 5 mm); [`add_penetration`] takes per-frame values measured elsewhere. Either way the series
+//! aggregate like every other metric (NaN-mean over the valid frames of all sequences).
 
 use super::aggregate::{keys, SequenceMetrics};
 use super::frames::check_len;
@@ -45,6 +45,39 @@ pub fn add_penetration(
         .series
         .insert(keys::PEN_VOLUME.into(), mask(volume_m3, 1e6));
     Ok(())
+}
+
+/// Measures the penetration of each valid frame's posed hand into its posed object (both
+/// closed meshes, camera or world frame, metres) and adds the series. `hands[t]` and
+/// `objects[t]` are [V × 3] vertex arrays; invalid frames are not measured.
+pub fn add_penetration_from_meshes(
+    gpu: &crate::gpu::Gpu,
+    metrics: &mut SequenceMetrics,
+    hand_faces: &[[u32; 3]],
+    object_faces: &[[u32; 3]],
+    hands: &[Vec<f32>],
+    objects: &[Vec<f32>],
+    valid: &[bool],
+) -> Result<()> {
+    use crate::render::penetration::{max_depth, volume_cm3, MeshRef};
+    let t = metrics.num_frames;
+    check_len("posed hands", hands.len(), t)?;
+    check_len("posed objects", objects.len(), t)?;
+    check_len("penetration validity", valid.len(), t)?;
+    let (mut depth, mut volume) = (vec![0.0; t], vec![0.0; t]);
+    for f in (0..t).filter(|&f| valid[f]) {
+        let hand = MeshRef {
+            vertices: &hands[f],
+            faces: hand_faces,
+        };
+        let object = MeshRef {
+            vertices: &objects[f],
+            faces: object_faces,
+        };
+        depth[f] = max_depth(gpu, &hands[f], object)? as f64;
+        volume[f] = volume_cm3(gpu, hand, object)? * 1e-6;
+    }
+    add_penetration(metrics, &depth, &volume, valid)
 }
 
 #[cfg(test)]

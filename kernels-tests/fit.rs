@@ -1,0 +1,378 @@
+//! EC-fit: the sample format's checks, the GPU loss and gradient against the f64 twin, the
+//! twin against central differences, and a short end-to-end fit of a synthetic sample.
+
+use std::sync::OnceLock;
+
+use crate::common::*;
+use hopgpu::fit::object_stage::{build_grid, ObjectStage, ObjectTerms, SLOTS};
+use hopgpu::fit::synthetic::{self, SyntheticOptions, SyntheticSample};
+use hopgpu::fit::twin::{object_loss, GridRef};
+use hopgpu::fit::{self, FitConfig, Problem, Sample};
+use hopgpu::hand::{synthetic_hand, ManoModel, Side};
+use hopgpu::object::Category;
+
+fn model() -> &'static ManoModel {
+    static M: OnceLock<ManoModel> = OnceLock::new();
+    M.get_or_init(|| synthetic_hand(Side::Right))
+}
+
+fn sample() -> &'static SyntheticSample {
+    static S: OnceLock<SyntheticSample> = OnceLock::new();
+    S.get_or_init(|| {
+        let o = SyntheticOptions {
+            category: Category::Can,
+            seed: 7,
+            hand_noise: false,
+            contact_noise_m: 0.0,
+        };
+        synthetic::generate(gpu(), model(), &o).expect("synthetic sample")
+    })
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("hopgpu-fit-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn synthetic_sample_is_a_grasp_with_contacts_and_occlusion() {
+    let s = &sample().sample;
+    assert!(s.contacts.len() >= 10, "{} contacts", s.contacts.len());
+    assert!(s.object_mask.area() > 200 && s.hand_mask.area() > 200);
+    // The occluder hides part of the object: some occlusion pixels are neither hand nor object.
+    let hidden = (0..s.occlusion_mask.data.len())
+        .filter(|&i| s.occlusion_mask.data[i] > 0.5 && s.hand_mask.data[i] < 0.5)
+        .count();
+    assert!(hidden > 20, "occluder covers {hidden} pixels");
+}
+
+#[test]
+fn sample_round_trips_and_bad_fields_are_named() {
+    let dir = tmp("roundtrip");
+    let s = &sample().sample;
+    s.save(&dir).unwrap();
+    let back = Sample::load(&dir).unwrap();
+    assert_eq!(back.contacts, s.contacts);
+    assert_eq!(back.hand_mask, s.hand_mask);
+    assert_eq!(back.object.mesh.faces.len(), s.object.mesh.faces.len());
+    let text = std::fs::read_to_string(dir.join("sample.json")).unwrap();
+    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let check = |j: &serde_json::Value, want: &str| {
+        std::fs::write(dir.join("sample.json"), j.to_string()).unwrap();
+        let e = Sample::load(&dir).unwrap_err().to_string();
+        assert!(e.contains(want), "error `{e}` should name `{want}`");
+    };
+    let mut j = json.clone();
+    j["contacts"][2]["hand_vertex"] = 3106.into();
+    check(&j, "contacts[2].hand_vertex");
+    let mut j = json.clone();
+    j["contacts"][0]["face"] = 1_000_000.into();
+    check(&j, "contacts[0].face");
+    let mut j = json.clone();
+    j["contacts"][1]["bary"] = serde_json::json!([0.9, 0.9]);
+    check(&j, "contacts[1].bary");
+    let mut j = json.clone();
+    j["contacts"] = serde_json::json!([]);
+    check(&j, "contacts is empty");
+    let mut j = json.clone();
+    j["hand"]["mano"]["hand_pose"] = serde_json::json!([0.0, 1.0]);
+    check(&j, "hand.mano.hand_pose");
+    let mut j = json.clone();
+    j["masks"]["object"] = "missing.png".into();
+    check(&j, "missing.png");
+    // A mask of another size.
+    hopgpu::fit::sample::Mask::zeros(10, 10)
+        .save(&dir.join("small.png"))
+        .unwrap();
+    json["masks"]["occlusion"] = "small.png".into();
+    check(&json, "masks.occlusion is 10×10");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A small problem: 4 hypotheses, a 20-pixel window.
+fn small() -> (FitConfig, Problem) {
+    let mut cfg = FitConfig::default();
+    cfg.initialisations = 4;
+    cfg.render_size = 20;
+    cfg.sdf_pitch = 0.006;
+    let p = Problem::new(&sample().sample, model(), &cfg).unwrap();
+    (cfg, p)
+}
+
+fn perturbed(p: &Problem, b: usize) -> [f64; 10] {
+    let mut x: [f64; 10] = std::array::from_fn(|i| p.init_params[b * 10 + i] as f64);
+    // Off the initialisation, with a non-zero scale so every term is active.
+    x[6] += 0.004 * b as f64;
+    x[9] = 0.05;
+    x
+}
+
+#[test]
+fn gpu_object_loss_and_gradient_match_the_f64_twin() {
+    let (cfg, p) = small();
+    let stage = ObjectStage::new(gpu(), &p, &cfg).unwrap();
+    let (spec, grid) = build_grid(
+        gpu(),
+        &p.hand_vertices,
+        &p.hand_faces,
+        cfg.sdf_pitch,
+        "hand",
+    )
+    .unwrap();
+    let grid_values = gpu().download(&grid).unwrap();
+    let b = p.batch();
+    let params: Vec<f32> = (0..b)
+        .flat_map(|i| perturbed(&p, i).map(|x| x as f32))
+        .collect();
+    gpu().write(&stage.params, &params).unwrap();
+    for terms in [ObjectTerms::Contact, ObjectTerms::Full] {
+        let (plan, gv) = stage.gradient_plan(gpu(), &cfg, terms).unwrap();
+        plan.run(gpu()).unwrap();
+        let got = gpu().download(plan.output(gv).unwrap()).unwrap();
+        let rows = stage.read_row(gpu()).unwrap();
+        for i in 0..b {
+            let x: [f64; 10] = std::array::from_fn(|k| params[i * 10 + k] as f64);
+            let g = GridRef {
+                spec: &spec,
+                values: &grid_values,
+            };
+            let (row, _, grad) = object_loss(&p, &cfg, terms, &g, &x);
+            let want: Vec<f32> = grad.iter().map(|&v| v as f32).collect();
+            assert_close(
+                &format!("{terms:?} gradient, hypothesis {i}"),
+                &got[i * 10..i * 10 + 10],
+                &want,
+                2e-3,
+            );
+            let n = if terms == ObjectTerms::Contact { 1 } else { 5 };
+            let want_row: Vec<f32> = row[..n].iter().map(|&v| v as f32).collect();
+            assert_close(
+                &format!("{terms:?} losses, hypothesis {i}"),
+                &rows[i * SLOTS..i * SLOTS + n],
+                &want_row,
+                1e-3,
+            );
+        }
+    }
+}
+
+#[test]
+fn twin_gradient_matches_central_differences() {
+    let (cfg, _) = small();
+    // PyTorch3D's candidacy cut at the blur radius makes α jump by sigmoid(−blur/σ) (1e-4 at
+    // EC-fit's setting) where a face enters a pixel's list; a 3× radius makes the jump ~1e-12,
+    // so the differences see only the smooth part, which is what the gradient describes.
+    // PyTorch3D's distance to a triangle's boundary has a kink on the triangle's medial axis,
+    // which matters where triangles are small against σ; the box's large faces keep the
+    // differences on the smooth part.
+    let boxed = synthetic::generate(
+        gpu(),
+        model(),
+        &SyntheticOptions {
+            category: Category::Box,
+            seed: 3,
+            hand_noise: false,
+            contact_noise_m: 0.0,
+        },
+    )
+    .unwrap();
+    let mut p = Problem::new(&boxed.sample, model(), &cfg).unwrap();
+    p.soft.blur_radius_ndc *= 3.0;
+    let (spec, grid) = build_grid(
+        gpu(),
+        &p.hand_vertices,
+        &p.hand_faces,
+        cfg.sdf_pitch,
+        "hand",
+    )
+    .unwrap();
+    let values = gpu().download(&grid).unwrap();
+    let g = GridRef {
+        spec: &spec,
+        values: &values,
+    };
+    let x = perturbed(&p, 1);
+    let (_, _, grad) = object_loss(&p, &cfg, ObjectTerms::Full, &g, &x);
+    // The silhouette twin takes f32 vertices (≈ 6e-8 m resolution at 0.6 m): steps must be
+    // well above that rounding.
+    let eps = 3e-5;
+    let num: Vec<f32> = (0..10)
+        .map(|k| {
+            let (mut a, mut b) = (x, x);
+            a[k] += eps;
+            b[k] -= eps;
+            let fa = object_loss(&p, &cfg, ObjectTerms::Full, &g, &a).1;
+            let fb = object_loss(&p, &cfg, ObjectTerms::Full, &g, &b).1;
+            ((fa - fb) / (2.0 * eps)) as f32
+        })
+        .collect();
+    let ana: Vec<f32> = grad.iter().map(|&v| v as f32).collect();
+    assert_close(
+        "full object loss: twin gradient vs central differences",
+        &ana,
+        &num,
+        1e-3,
+    );
+}
+
+#[test]
+fn short_fit_aligns_the_object_and_writes_its_outputs() {
+    let s = sample();
+    let mut cfg = FitConfig::default();
+    cfg.initialisations = 4;
+    cfg.render_size = 48;
+    cfg.stage1.steps = 120;
+    cfg.stage2.steps = 20;
+    cfg.stage3.steps = 10;
+    cfg.steps_per_submit = 20;
+    // A device of its own: the submit counter is per device and other tests run meanwhile.
+    let own = hopgpu::Gpu::new().unwrap();
+    let before = own.submit_count();
+    let r = fit::fit(&own, &s.sample, model(), &cfg, &mut |_| {}).unwrap();
+    // 8 submits of steps, each with one loss readback, plus one-off uploads, grids and
+    // parameter readbacks: far from a submit per step (150).
+    let submits = own.submit_count() - before;
+    assert!(submits <= 30, "{submits} submits for 150 steps");
+    let e = synthetic::evaluate(gpu(), s, &r, model()).unwrap();
+    let init_err = {
+        let n = s.true_object.len() / 3;
+        (0..n)
+            .map(|i| {
+                (0..3)
+                    .map(|k| (r.object_initial[i * 3 + k] - s.true_object[i * 3 + k]).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+            })
+            .sum::<f32>() as f64
+            / n as f64
+            * 1e3
+    };
+    assert!(
+        e.object_error_stage1_mm < 10.0 && e.object_error_stage1_mm < 0.5 * init_err,
+        "object error {:.2} mm after stage 1 (initial {init_err:.2} mm)",
+        e.object_error_stage1_mm
+    );
+    // Stage 1's best contact loss decreases.
+    let c = &r.curves[0].total;
+    let min = |t: &Vec<f64>| t.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(min(c.last().unwrap()) < 0.5 * min(&c[0]));
+    let dir = tmp("outputs");
+    fit::output::write(&dir, &s.sample, &r, &model().closed_faces()).unwrap();
+    for f in [
+        "params.json",
+        "curves.json",
+        "hand.obj",
+        "object.obj",
+        "overlay_before.png",
+        "overlay_after.png",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let curves: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("curves.json")).unwrap()).unwrap();
+    assert_eq!(curves["stage1"]["total"].as_array().unwrap().len(), 120);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Stage-3 fixtures: the problem, the true object as the fitted one, and a perturbed hand.
+fn hand_fixture() -> (
+    FitConfig,
+    Problem,
+    Vec<f32>,
+    Vec<f32>,
+    hopgpu::fit::ManoParams,
+) {
+    let (cfg, p) = small();
+    let s = sample();
+    let object: &[f32] = &s.true_object;
+    // Contact points on the posed object: the template points moved like the vertices.
+    let oc = {
+        let c = &s.sample.contacts;
+        let faces = &s.sample.object.mesh.faces;
+        c.iter()
+            .flat_map(|c| {
+                let f = faces[c.face as usize];
+                let w = [c.bary[0], c.bary[1], 1.0 - c.bary[0] - c.bary[1]];
+                (0..3).map(move |k| {
+                    (0..3)
+                        .map(|i| w[i] * object[f[i] as usize * 3 + k])
+                        .sum::<f32>()
+                })
+            })
+            .collect::<Vec<f32>>()
+    };
+    let mut init = s.true_hand_params.clone();
+    init.transl[0] += 0.006;
+    init.global_orient[1] += 0.05;
+    for (i, v) in init.hand_pose.iter_mut().enumerate() {
+        *v += 0.02 * ((i % 5) as f32 - 2.0);
+    }
+    (cfg, p, s.true_object.clone(), oc, init)
+}
+
+#[test]
+fn gpu_hand_loss_and_gradient_match_the_f64_twin_and_differences() {
+    use hopgpu::fit::hand_stage::{HandStage, SLOTS as HAND_SLOTS};
+    use hopgpu::fit::twin::{hand_loss, HandFixed};
+    let (cfg, p, object, oc, init) = hand_fixture();
+    let layer = hopgpu::hand::ManoLayer::new(gpu(), model()).unwrap();
+    let hs = HandStage::new(gpu(), &p, &cfg, &init, &object, &oc).unwrap();
+    let (plan, g) = hs.gradient_plan(gpu(), &layer, &cfg).unwrap();
+    plan.run(gpu()).unwrap();
+    let mut got = Vec::new();
+    for v in g {
+        got.extend(gpu().download(plan.output(v).unwrap()).unwrap());
+    }
+    let row = hs.read_row(gpu()).unwrap();
+    let (spec, grid) =
+        build_grid(gpu(), &object, &p.object_faces, cfg.sdf_pitch, "object").unwrap();
+    let values = gpu().download(&grid).unwrap();
+    // A Θ₀ away from the current pose so the regulariser is active.
+    let mut pose0 = init.hand_pose.clone();
+    pose0[4] += 0.1;
+    let fixed = HandFixed {
+        object_contacts: &oc,
+        grid: GridRef {
+            spec: &spec,
+            values: &values,
+        },
+        pose_init: &init.hand_pose,
+        betas: &init.betas,
+        flat_hand_mean: init.flat_hand_mean,
+    };
+    let x: [f64; 51] = std::array::from_fn(|i| match i {
+        0..=2 => init.global_orient[i] as f64,
+        3..=47 => init.hand_pose[i - 3] as f64,
+        _ => init.transl[i - 48] as f64,
+    });
+    let (want_row, _, want) = hand_loss(&p, &cfg, model(), &fixed, &x).unwrap();
+    let want32: Vec<f32> = want.iter().map(|&v| v as f32).collect();
+    assert_close("stage-3 gradient, GPU vs twin", &got, &want32, 2e-3);
+    let idx = [0usize, 1, 2, 3];
+    let wr: Vec<f32> = idx.iter().map(|&i| want_row[i] as f32).collect();
+    let gr: Vec<f32> = idx.iter().map(|&i| row[i]).collect();
+    assert_close("stage-3 losses, GPU vs twin", &gr, &wr, 1e-3);
+    assert_eq!(row.len(), HAND_SLOTS);
+    // The twin against central differences, with the regulariser's reference moved.
+    let fixed = HandFixed {
+        pose_init: &pose0,
+        ..fixed
+    };
+    let (_, _, ana) = hand_loss(&p, &cfg, model(), &fixed, &x).unwrap();
+    let eps = 1e-6;
+    let coords = [0usize, 2, 5, 17, 30, 47, 48, 50];
+    let num: Vec<f32> = coords
+        .iter()
+        .map(|&k| {
+            let (mut a, mut b) = (x, x);
+            a[k] += eps;
+            b[k] -= eps;
+            let fa = hand_loss(&p, &cfg, model(), &fixed, &a).unwrap().1;
+            let fb = hand_loss(&p, &cfg, model(), &fixed, &b).unwrap().1;
+            ((fa - fb) / (2.0 * eps)) as f32
+        })
+        .collect();
+    let ana: Vec<f32> = coords.iter().map(|&k| ana[k] as f32).collect();
+    assert_close("stage-3 twin vs central differences", &ana, &num, 1e-3);
+}

@@ -1,0 +1,171 @@
+//! EC-fit settings. Steps follow published EC-fit's EPIC schedule (250 / 500 / 500 Adam steps).
+//! Its EPIC configuration file (learning rates, loss weights) is not reachable from this
+//! repository; the values below are ours, chosen on the synthetic benchmark, and every one can
+//! be changed (JSON with the same field names, see [`FitConfig::from_json`]).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// One stage's optimiser schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageSchedule {
+    pub steps: usize,
+    /// Adam learning rate of rotations (6D entries) and hand pose (radians).
+    pub lr_rotation: f32,
+    /// Of translations (metres).
+    pub lr_translation: f32,
+    /// Of the object's log-scale (stage 2 only).
+    pub lr_scale: f32,
+}
+
+/// Loss weights (each term's definition is in `fit::mod`'s docs).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossWeights {
+    /// L_con, mean contact distance (metres).
+    pub contact: f32,
+    /// 1 − IoU of the occlusion-aware object mask.
+    pub object_mask: f32,
+    /// Distance between the rendered and target object-mask centroids (render pixels).
+    pub object_centroid: f32,
+    /// Object vertices inside the hand, mean of max(ψ, 0) (metres).
+    pub object_penetration: f32,
+    /// (log scale)² — keeps the degrees-of-scale size unless the masks disagree.
+    pub scale: f32,
+    /// 1 − IoU of the hand mask (stage 3).
+    pub hand_mask: f32,
+    pub hand_centroid: f32,
+    /// Hand vertices inside the object (stage 3).
+    pub hand_penetration: f32,
+    /// ‖Θ − Θ₀‖₂ on the 45 hand-pose angles (stage 3).
+    pub hand_regulariser: f32,
+    /// L_con in stage 3.
+    pub hand_contact: f32,
+}
+
+/// Everything EC-fit can be told.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FitConfig {
+    pub stage1: StageSchedule,
+    pub stage2: StageSchedule,
+    pub stage3: StageSchedule,
+    pub weights: LossWeights,
+    /// Object initialisations fitted at once: the four fixed rotations about x
+    /// (−π/2, π/2, 0, π), then the category pose priors, then random rotations.
+    pub initialisations: usize,
+    pub seed: u64,
+    /// Longer side of the render window in pixels (the window is the masks' bounding box,
+    /// grown by `window_margin` of its size on each side).
+    pub render_size: usize,
+    pub window_margin: f32,
+    /// PyTorch3D σ and γ in squared NDC units; the blur radius is ln(1/1e-4 − 1)·σ.
+    pub sigma: f32,
+    pub faces_per_pixel: usize,
+    /// Optimisation steps recorded per submit (losses are read back once per submit).
+    pub steps_per_submit: usize,
+    /// Grid pitch (metres) of the signed-distance grids used for penetration.
+    pub sdf_pitch: f32,
+    pub adam_betas: [f32; 2],
+    pub adam_eps: f32,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        FitConfig {
+            stage1: StageSchedule {
+                steps: 250,
+                lr_rotation: 0.05,
+                lr_translation: 0.01,
+                lr_scale: 0.0,
+            },
+            stage2: StageSchedule {
+                steps: 500,
+                lr_rotation: 0.01,
+                lr_translation: 0.002,
+                lr_scale: 0.005,
+            },
+            stage3: StageSchedule {
+                steps: 500,
+                lr_rotation: 0.01,
+                lr_translation: 0.001,
+                lr_scale: 0.0,
+            },
+            weights: LossWeights {
+                contact: 10.0,
+                object_mask: 1.0,
+                object_centroid: 0.002,
+                object_penetration: 10.0,
+                scale: 1.0,
+                hand_mask: 1.0,
+                hand_centroid: 0.002,
+                hand_penetration: 10.0,
+                hand_regulariser: 0.05,
+                hand_contact: 10.0,
+            },
+            initialisations: 8,
+            seed: 0,
+            render_size: 128,
+            window_margin: 0.15,
+            sigma: 1e-4,
+            faces_per_pixel: 100,
+            steps_per_submit: 25,
+            sdf_pitch: 0.004,
+            adam_betas: [0.9, 0.999],
+            adam_eps: 1e-8,
+        }
+    }
+}
+
+impl FitConfig {
+    /// Reads a JSON object with any subset of the fields (the rest keep their defaults).
+    pub fn from_json(path: &std::path::Path) -> Result<FitConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let c: FitConfig = serde_json::from_str(&text)
+            .map_err(|e| Error::format(path.display().to_string(), format!("fit config: {e}")))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Names the first bad setting.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str| Err(Error::Invalid(format!("fit setting `{f}` is out of range")));
+        if self.initialisations == 0 || self.initialisations > 256 {
+            return bad("initialisations (1..=256)");
+        }
+        if self.render_size < 8 || self.render_size > 1024 {
+            return bad("render_size (8..=1024)");
+        }
+        if self.steps_per_submit == 0 || self.steps_per_submit > 200 {
+            return bad("steps_per_submit (1..=200)");
+        }
+        if !(self.sigma > 0.0) || self.faces_per_pixel == 0 || self.faces_per_pixel > 128 {
+            return bad("sigma / faces_per_pixel");
+        }
+        if !(self.sdf_pitch >= 5e-4) {
+            return bad("sdf_pitch (≥ 0.5 mm)");
+        }
+        if !(self.window_margin >= 0.0 && self.window_margin <= 2.0) {
+            return bad("window_margin (0..=2)");
+        }
+        for (n, s) in [
+            ("stage1", &self.stage1),
+            ("stage2", &self.stage2),
+            ("stage3", &self.stage3),
+        ] {
+            for v in [s.lr_rotation, s.lr_translation, s.lr_scale] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return bad(n);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Blur radius in squared NDC units: ln(1/1e-4 − 1) · σ (EC-fit's setting).
+    pub fn blur_radius(&self) -> f32 {
+        ((1.0f64 / 1e-4 - 1.0).ln() * self.sigma as f64) as f32
+    }
+}

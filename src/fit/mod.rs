@@ -1,0 +1,316 @@
+//! EC-fit: from an image's masks, a hand initialisation and bijective hand–object contacts to
+//! posed hand and object meshes, by optimisation on the GPU (the paper's §3.3 and its
+//! supplementary material).
+//!
+//! * **Stage 1 — contact alignment**: object rotation (6D) and translation of every
+//!   initialisation minimise L_con = mean_c ‖h_c − o_c‖.
+//! * **Stage 2 — image-guided refinement**: adds the occlusion-aware object mask loss
+//!   1 − IoU(Â ∖ M_occ, M ∖ M_occ) (the silhouette minus the hand mask, clamped at 0), the
+//!   distance between mask centroids, the penetration of object vertices into the hand
+//!   (mean max(ψ_H, 0) through a signed-distance grid of the hand) and a scale term
+//!   (log s)², with the log-scale as a parameter. The best initialisation is the one with the
+//!   lowest stage-2 loss.
+//! * **Stage 3 — hand refinement**: MANO pose, global orientation and translation against the
+//!   hand mask, ‖Θ − Θ₀‖₂, the penetration of hand vertices into the object and L_con.
+//!
+//! Everything runs on the GPU: each submit records `steps_per_submit` steps (forward, backward,
+//! Adam) for all initialisations; the losses are read back once per submit, for the curves and
+//! the progress report. Masks are compared in a render window around the masks (see
+//! [`problem::Window`]); `twin` is the f64 CPU twin of the whole loss and its gradient.
+
+pub mod config;
+pub mod hand_stage;
+pub mod object_stage;
+pub mod output;
+pub mod problem;
+pub mod sample;
+pub mod synthetic;
+pub mod twin;
+
+use std::time::Instant;
+
+use crate::error::Result;
+use crate::gpu::Gpu;
+use crate::hand::{ManoLayer, ManoModel};
+use crate::kernels::rigid;
+
+pub use config::FitConfig;
+pub use problem::Problem;
+pub use sample::{HandInit, ManoParams, Sample};
+
+use object_stage::{ObjectStage, ObjectTerms};
+
+/// A progress report, after each submit.
+#[derive(Clone, Debug)]
+pub struct Progress {
+    /// 1, 2 or 3.
+    pub stage: usize,
+    pub step: usize,
+    pub steps: usize,
+    /// The best (lowest) weighted loss over the initialisations at this step.
+    pub loss: f64,
+}
+
+/// Per-step losses of one stage: `rows[step][hypothesis]` = the stage's loss row.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Curve {
+    pub slots: Vec<&'static str>,
+    pub rows: Vec<Vec<Vec<f32>>>,
+    /// Weighted totals, `total[step][hypothesis]`.
+    pub total: Vec<Vec<f64>>,
+}
+
+/// What EC-fit returns.
+#[derive(Clone, Debug)]
+pub struct FitResult {
+    /// Object parameters [B × 10] after stage 1 and after stage 2.
+    pub stage1_params: Vec<f32>,
+    pub stage2_params: Vec<f32>,
+    /// The chosen initialisation and its name.
+    pub best: usize,
+    pub init_names: Vec<String>,
+    /// The fitted object: rotation (row-major), translation (m), scale.
+    pub rotation: [f32; 9],
+    pub translation: [f32; 3],
+    pub scale: f32,
+    /// Camera-frame object vertices [V × 3]: initial (best initialisation), after stage 1, final.
+    pub object_initial: Vec<f32>,
+    pub object_stage1: Vec<f32>,
+    pub object_final: Vec<f32>,
+    /// Hand vertices [778 × 3] before and after stage 3.
+    pub hand_initial: Vec<f32>,
+    pub hand_final: Vec<f32>,
+    /// The refined MANO parameters (None when the hand came as a mesh).
+    pub hand_params: Option<ManoParams>,
+    /// Why stage 3 did not run, if it did not.
+    pub stage3_skipped: Option<String>,
+    pub curves: [Curve; 3],
+    /// Wall-clock seconds per stage (including plan building).
+    pub seconds: [f64; 3],
+}
+
+/// Object slot names, in loss-row order.
+const OBJECT_SLOTS: [&str; 6] = [
+    "contact_m",
+    "object_mask_1-iou",
+    "object_centroid_px",
+    "penetration_weighted",
+    "scale_weighted",
+    "unused",
+];
+const HAND_SLOTS: [&str; 6] = [
+    "contact_m",
+    "hand_mask_1-iou",
+    "hand_centroid_px",
+    "penetration_weighted",
+    "unused",
+    "regulariser_weighted",
+];
+
+/// Camera-frame vertices of one hypothesis's parameters (CPU, f64 twin of `rigid`).
+pub fn posed(params: &[f32], points: &[f32]) -> Vec<f32> {
+    let p: [f64; 10] = std::array::from_fn(|i| params[i] as f64);
+    let pts: Vec<f64> = points.iter().map(|&x| x as f64).collect();
+    rigid::cpu::rigid_forward(&p, &pts)
+        .iter()
+        .map(|&x| x as f32)
+        .collect()
+}
+
+fn run_object_stage(
+    gpu: &Gpu,
+    stage: &ObjectStage,
+    cfg: &FitConfig,
+    terms: ObjectTerms,
+    number: usize,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Curve> {
+    let sched = if number == 1 {
+        &cfg.stage1
+    } else {
+        &cfg.stage2
+    };
+    stage.reset(gpu, sched)?;
+    let k = cfg.steps_per_submit;
+    let full = stage.step_plan(gpu, cfg, terms, k)?;
+    let rest = sched.steps % k;
+    let tail = if rest > 0 {
+        Some(stage.step_plan(gpu, cfg, terms, rest)?)
+    } else {
+        None
+    };
+    let mut curve = Curve {
+        slots: OBJECT_SLOTS.to_vec(),
+        ..Curve::default()
+    };
+    let mut done = 0;
+    while done < sched.steps {
+        let n = (sched.steps - done).min(k);
+        match (&tail, n == k) {
+            (_, true) => full.run(gpu)?,
+            (Some(t), false) => t.run(gpu)?,
+            (None, false) => unreachable_plan()?,
+        }
+        for rows in stage.read_losses(gpu, n)? {
+            let per: Vec<Vec<f32>> = rows
+                .chunks(object_stage::SLOTS)
+                .map(|r| r.to_vec())
+                .collect();
+            curve.total.push(
+                per.iter()
+                    .map(|r| object_stage::total(r, cfg, terms))
+                    .collect(),
+            );
+            curve.rows.push(per);
+        }
+        done += n;
+        let loss = curve
+            .total
+            .last()
+            .map(|t| t.iter().copied().fold(f64::INFINITY, f64::min))
+            .unwrap_or(f64::NAN);
+        progress(&Progress {
+            stage: number,
+            step: done,
+            steps: sched.steps,
+            loss,
+        });
+    }
+    Ok(curve)
+}
+
+fn unreachable_plan() -> Result<()> {
+    Err(crate::Error::Invalid(
+        "internal: no plan for a partial submit".into(),
+    ))
+}
+
+/// Runs the three stages on `sample`. `model` is the MANO model the hand initialisation refers
+/// to; `progress` is called after every submit.
+pub fn fit(
+    gpu: &Gpu,
+    sample: &Sample,
+    model: &ManoModel,
+    cfg: &FitConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<FitResult> {
+    let t0 = Instant::now();
+    let problem = Problem::new(sample, model, cfg)?;
+    let stage = ObjectStage::new(gpu, &problem, cfg)?;
+    let c1 = run_object_stage(gpu, &stage, cfg, ObjectTerms::Contact, 1, progress)?;
+    let stage1_params = gpu.download(&stage.params)?;
+    let t1 = Instant::now();
+    let c2 = run_object_stage(gpu, &stage, cfg, ObjectTerms::Full, 2, progress)?;
+    let stage2_params = gpu.download(&stage.params)?;
+    let last = c2.total.last().cloned().unwrap_or_default();
+    let best = (0..stage.batch)
+        .min_by(|&a, &b| {
+            let la = last.get(a).copied().unwrap_or(f64::INFINITY);
+            let lb = last.get(b).copied().unwrap_or(f64::INFINITY);
+            la.total_cmp(&lb)
+        })
+        .unwrap_or(0);
+    let t2 = Instant::now();
+    let pick = |p: &[f32]| p[best * 10..best * 10 + 10].to_vec();
+    let best_params = pick(&stage2_params);
+    let object_final = posed(&best_params, &problem.object_vertices);
+    let object_contacts = posed(&best_params, &problem.object_contacts);
+    let (hand_final, hand_params, stage3_skipped, c3) = match &sample.hand {
+        HandInit::Mano(init) if cfg.stage3.steps > 0 => {
+            let layer = ManoLayer::new(gpu, model)?;
+            let hs = hand_stage::HandStage::new(
+                gpu,
+                &problem,
+                cfg,
+                init,
+                &object_final,
+                &object_contacts,
+            )?;
+            let c3 = run_hand_stage(gpu, &hs, &layer, cfg, progress)?;
+            let params = hs.params(gpu)?;
+            let verts = problem::initial_hand(model, &HandInit::Mano(params.clone()));
+            (verts, Some(params), None, c3)
+        }
+        HandInit::Mano(_) => (
+            problem.hand_vertices.clone(),
+            None,
+            Some("stage3.steps is 0".to_string()),
+            Curve::default(),
+        ),
+        HandInit::Mesh(_) => (
+            problem.hand_vertices.clone(),
+            None,
+            Some("the hand was given as a mesh; stage 3 optimises MANO parameters".to_string()),
+            Curve::default(),
+        ),
+    };
+    let t3 = Instant::now();
+    let d6: [f64; 6] = std::array::from_fn(|i| best_params[i] as f64);
+    let r = crate::kernels::rotations::cpu::rot6d_to_matrix(d6).map(|x| x as f32);
+    Ok(FitResult {
+        object_initial: posed(&pick(&problem.init_params), &problem.object_vertices),
+        object_stage1: posed(&pick(&stage1_params), &problem.object_vertices),
+        stage1_params,
+        stage2_params,
+        best,
+        init_names: problem.init_names.clone(),
+        rotation: r,
+        translation: [best_params[6], best_params[7], best_params[8]],
+        scale: best_params[9].exp(),
+        object_final,
+        hand_initial: problem.hand_vertices.clone(),
+        hand_final,
+        hand_params,
+        stage3_skipped,
+        curves: [c1, c2, c3],
+        seconds: [
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64(),
+            (t3 - t2).as_secs_f64(),
+        ],
+    })
+}
+
+fn run_hand_stage(
+    gpu: &Gpu,
+    hs: &hand_stage::HandStage,
+    layer: &ManoLayer,
+    cfg: &FitConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Curve> {
+    let sched = &cfg.stage3;
+    hs.reset(gpu, sched)?;
+    let k = cfg.steps_per_submit;
+    let full = hs.step_plan(gpu, layer, cfg, k)?;
+    let rest = sched.steps % k;
+    let tail = if rest > 0 {
+        Some(hs.step_plan(gpu, layer, cfg, rest)?)
+    } else {
+        None
+    };
+    let mut curve = Curve {
+        slots: HAND_SLOTS.to_vec(),
+        ..Curve::default()
+    };
+    let mut done = 0;
+    while done < sched.steps {
+        let n = (sched.steps - done).min(k);
+        match (&tail, n == k) {
+            (_, true) => full.run(gpu)?,
+            (Some(t), false) => t.run(gpu)?,
+            (None, false) => unreachable_plan()?,
+        }
+        for rows in hs.read_losses(gpu, n)? {
+            curve.total.push(vec![hand_stage::total(&rows, cfg)]);
+            curve.rows.push(vec![rows]);
+        }
+        done += n;
+        progress(&Progress {
+            stage: 3,
+            step: done,
+            steps: sched.steps,
+            loss: curve.total.last().map(|t| t[0]).unwrap_or(f64::NAN),
+        });
+    }
+    Ok(curve)
+}

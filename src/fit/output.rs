@@ -1,0 +1,101 @@
+//! Writing a fit's results: parameters (JSON), posed meshes (OBJ), per-stage loss curves
+//! (JSON) and before/after overlays (PNG).
+
+use std::path::Path;
+
+use super::{FitResult, Sample};
+use crate::error::{Error, Result};
+use crate::io::obj::write_obj;
+use crate::io::overlay::{draw_meshes, save_png, Intrinsics, MeshDraw};
+
+fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(v)
+        .map_err(|e| Error::format(path.display().to_string(), e.to_string()))?;
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+/// Writes `params.json`, `curves.json`, `hand.obj`, `object.obj`, `hand_initial.obj`,
+/// `object_stage1.obj`, `overlay_before.png` and `overlay_after.png` into `dir`.
+pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let of = &sample.object.mesh.faces;
+    write_obj(
+        dir.join("object.obj"),
+        "EC-fit object (camera frame, metres)",
+        &r.object_final,
+        of,
+    )?;
+    write_obj(
+        dir.join("object_stage1.obj"),
+        "EC-fit object after stage 1",
+        &r.object_stage1,
+        of,
+    )?;
+    write_obj(
+        dir.join("hand.obj"),
+        "EC-fit hand (camera frame, metres)",
+        &r.hand_final,
+        hand_faces,
+    )?;
+    write_obj(
+        dir.join("hand_initial.obj"),
+        "EC-fit hand initialisation",
+        &r.hand_initial,
+        hand_faces,
+    )?;
+    let params = serde_json::json!({
+        "sample": sample.name,
+        "object": {
+            "category": sample.object.category.name(),
+            "rotation": r.rotation,
+            "translation_m": r.translation,
+            "scale": r.scale,
+            "best_initialisation": r.best,
+            "best_initialisation_name": r.init_names[r.best],
+        },
+        "hand": r.hand_params,
+        "stage3_skipped": r.stage3_skipped,
+        "seconds_per_stage": r.seconds,
+        "initialisations": r.init_names,
+    });
+    write_json(&dir.join("params.json"), &params)?;
+    let curves = serde_json::json!({
+        "stage1": r.curves[0],
+        "stage2": r.curves[1],
+        "stage3": r.curves[2],
+    });
+    write_json(&dir.join("curves.json"), &curves)?;
+    let (w, h) = (sample.camera.width as u32, sample.camera.height as u32);
+    let base = match &sample.image {
+        Some(img) if img.dimensions() == (w, h) => img.clone(),
+        Some(img) => image::imageops::resize(img, w, h, image::imageops::FilterType::Triangle),
+        None => image::RgbImage::from_pixel(w, h, image::Rgb([96, 96, 96])),
+    };
+    let k = Intrinsics {
+        fx: sample.camera.fx,
+        fy: sample.camera.fy,
+        cx: sample.camera.cx,
+        cy: sample.camera.cy,
+    };
+    for (name, hand, object) in [
+        ("overlay_before.png", &r.hand_initial, &r.object_initial),
+        ("overlay_after.png", &r.hand_final, &r.object_final),
+    ] {
+        let mut img = base.clone();
+        let meshes = [
+            MeshDraw {
+                vertices: hand,
+                faces: hand_faces,
+                rgb: [230, 170, 140],
+            },
+            MeshDraw {
+                vertices: object,
+                faces: of,
+                rgb: [110, 170, 240],
+            },
+        ];
+        draw_meshes(&mut img, &k, &meshes, 0.7)?;
+        save_png(&img, dir.join(name))?;
+    }
+    Ok(())
+}

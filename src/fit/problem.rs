@@ -1,0 +1,319 @@
+//! Host-side preparation of a sample for the GPU stages: the render window and its camera,
+//! the masks resampled into it, contact geometry, and the object initialisations.
+
+use super::config::FitConfig;
+use super::sample::{HandInit, Mask, Sample};
+use crate::error::{Error, Result};
+use crate::hand::dense::DenseHand;
+use crate::hand::{forward_cpu, HandPose, ManoModel};
+use crate::kernels::contact::Csr;
+use crate::kernels::rotations::cpu as rot;
+use crate::render::soft::SoftSettings;
+
+/// Object parameters per hypothesis: 6D rotation (PyTorch3D rows), translation (metres), log
+/// scale — the layout of `kernels::rigid`.
+pub const OBJECT_PARAMS: usize = 10;
+
+/// The render window: a box of the mask image seen at `width` × `height` pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Window {
+    /// Top-left corner and size in mask pixels.
+    pub x0: f32,
+    pub y0: f32,
+    pub w: f32,
+    pub h: f32,
+    /// Render pixels.
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Window {
+    /// The masks' bounding box (hand ∪ object), grown by `margin` of its size on each side,
+    /// kept inside the image, rendered with its longer side at `render_size` pixels.
+    pub fn around(masks: &[&Mask], margin: f32, render_size: usize) -> Result<Window> {
+        let (mw, mh) = (masks[0].width, masks[0].height);
+        let (mut lo, mut hi) = ([usize::MAX; 2], [0usize; 2]);
+        for m in masks {
+            for (i, &v) in m.data.iter().enumerate() {
+                if v > 0.5 {
+                    let (x, y) = (i % mw, i / mw);
+                    lo = [lo[0].min(x), lo[1].min(y)];
+                    hi = [hi[0].max(x + 1), hi[1].max(y + 1)];
+                }
+            }
+        }
+        if lo[0] == usize::MAX {
+            return Err(Error::Invalid(
+                "the hand and object masks are both empty".into(),
+            ));
+        }
+        let (bw, bh) = ((hi[0] - lo[0]) as f32, (hi[1] - lo[1]) as f32);
+        let x0 = (lo[0] as f32 - margin * bw).max(0.0);
+        let y0 = (lo[1] as f32 - margin * bh).max(0.0);
+        let x1 = (hi[0] as f32 + margin * bw).min(mw as f32);
+        let y1 = (hi[1] as f32 + margin * bh).min(mh as f32);
+        let (w, h) = (x1 - x0, y1 - y0);
+        let s = render_size as f32 / w.max(h);
+        Ok(Window {
+            x0,
+            y0,
+            w,
+            h,
+            width: ((w * s).round() as usize).max(1),
+            height: ((h * s).round() as usize).max(1),
+        })
+    }
+
+    /// Render pixels per mask pixel.
+    pub fn scale(&self) -> f32 {
+        self.width as f32 / self.w
+    }
+
+    /// A mask resampled into the window: each render pixel averages 4 × 4 samples.
+    pub fn resample(&self, m: &Mask) -> Vec<f32> {
+        let s = 1.0 / self.scale();
+        let mut out = vec![0.0; self.width * self.height];
+        for (i, o) in out.iter_mut().enumerate() {
+            let (px, py) = ((i % self.width) as f32, (i / self.width) as f32);
+            let mut acc = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let x = self.x0 + (px + (sx as f32 + 0.5) / 4.0) * s;
+                    let y = self.y0 + (py + (sy as f32 + 0.5) / 4.0) * s;
+                    let (xi, yi) = (x.floor() as isize, y.floor() as isize);
+                    if xi >= 0 && yi >= 0 && (xi as usize) < m.width && (yi as usize) < m.height {
+                        acc += m.data[yi as usize * m.width + xi as usize];
+                    }
+                }
+            }
+            *o = acc / 16.0;
+        }
+        out
+    }
+}
+
+/// Everything the GPU stages need, in plain host arrays.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub window: Window,
+    pub soft: SoftSettings,
+    /// Window-resampled masks [h × w]: object target, hand, occlusion, and the hand's own
+    /// occluder for stage 3 (object ∪ occlusion).
+    pub object_target: Vec<f32>,
+    pub hand_target: Vec<f32>,
+    pub occlusion: Vec<f32>,
+    pub hand_occluder: Vec<f32>,
+    /// Object template vertices [V × 3] and faces.
+    pub object_vertices: Vec<f32>,
+    pub object_faces: Vec<[u32; 3]>,
+    /// Template-frame object contact points [C × 3].
+    pub object_contacts: Vec<f32>,
+    /// The initial posed hand [778 × 3] and its contact points [C × 3] (camera frame).
+    pub hand_vertices: Vec<f32>,
+    pub hand_contacts: Vec<f32>,
+    /// Dense contact vertices as a sparse map from the 778 MANO vertices ([C × 778]).
+    pub contact_map: Csr,
+    /// Closed hand faces.
+    pub hand_faces: Vec<[u32; 3]>,
+    /// Initial object parameters [B × 10].
+    pub init_params: Vec<f32>,
+    /// What each initialisation is ("x −90°", "prior 0", "random 3" …).
+    pub init_names: Vec<String>,
+}
+
+/// The posed 778-vertex hand of an initialisation.
+pub fn initial_hand(model: &ManoModel, hand: &HandInit) -> Vec<f32> {
+    match hand {
+        HandInit::Mesh(v) => v.clone(),
+        HandInit::Mano(m) => {
+            let t = [m.transl[0], m.transl[1], m.transl[2]];
+            forward_cpu(
+                model,
+                HandPose::AxisAngle,
+                m.flat_hand_mean,
+                &m.betas,
+                &m.global_orient,
+                &m.hand_pose,
+                t,
+            )
+            .vertices
+            .iter()
+            .map(|&x| x as f32)
+            .collect()
+        }
+    }
+}
+
+/// The sparse map from the 778 MANO vertices to the contacts' dense-hand vertices.
+pub fn contact_map(dense: &DenseHand, sample: &Sample) -> Result<Csr> {
+    let nv = crate::hand::model::NUM_VERTS as u32;
+    let rows: Vec<Vec<(u32, f32)>> = sample
+        .contacts
+        .iter()
+        .map(|c| {
+            if c.hand_vertex < nv {
+                vec![(c.hand_vertex, 1.0)]
+            } else {
+                let e = dense.edges[(c.hand_vertex - nv) as usize];
+                vec![(e[0], 0.5), (e[1], 0.5)]
+            }
+        })
+        .collect();
+    Csr::from_rows(&rows, nv as usize)
+}
+
+/// A seeded uniform random rotation (from a unit quaternion), row-major.
+fn random_rotation(state: &mut u64) -> [f64; 9] {
+    let mut next = || {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (u1, u2, u3) = (next(), next(), next());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    let q = [
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+        b * (tau * u3).cos(),
+    ];
+    let (w, x, y, z) = (q[3], q[0], q[1], q[2]);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - z * w),
+        2.0 * (x * z + y * w),
+        2.0 * (x * y + z * w),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - x * w),
+        2.0 * (x * z - y * w),
+        2.0 * (y * z + x * w),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+/// The initial rotations: about x by −π/2, π/2, 0, π; then the pose priors; then random.
+pub fn initial_rotations(count: usize, priors: &[[f32; 9]], seed: u64) -> Vec<(String, [f64; 9])> {
+    let half = std::f64::consts::FRAC_PI_2;
+    let mut out: Vec<(String, [f64; 9])> = [
+        ("x −90°", -half),
+        ("x +90°", half),
+        ("x 0°", 0.0),
+        ("x 180°", 2.0 * half),
+    ]
+    .iter()
+    .map(|&(n, a)| (n.to_string(), rot::axis_angle_to_matrix([a, 0.0, 0.0])))
+    .collect();
+    for (i, p) in priors.iter().enumerate() {
+        out.push((format!("prior {i}"), p.map(|x| x as f64)));
+    }
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut r = 0;
+    while out.len() < count {
+        out.push((format!("random {r}"), random_rotation(&mut state)));
+        r += 1;
+    }
+    out.truncate(count);
+    out
+}
+
+impl Problem {
+    /// Prepares `sample` for fitting with `model` (the MANO model the hand init refers to).
+    pub fn new(sample: &Sample, model: &ManoModel, cfg: &FitConfig) -> Result<Problem> {
+        cfg.validate()?;
+        sample.validate()?;
+        let window = Window::around(
+            &[&sample.object_mask, &sample.hand_mask],
+            cfg.window_margin,
+            cfg.render_size,
+        )?;
+        let s = window.scale();
+        let cam = sample.camera;
+        let soft = SoftSettings {
+            width: window.width,
+            height: window.height,
+            fx: cam.fx * s,
+            fy: cam.fy * s,
+            cx: (cam.cx - window.x0) * s,
+            cy: (cam.cy - window.y0) * s,
+            sigma_ndc2: cfg.sigma,
+            blur_radius_ndc: cfg.blur_radius(),
+            faces_per_pixel: cfg.faces_per_pixel,
+        };
+        soft.validate()?;
+        let object_target = window.resample(&sample.object_mask);
+        let hand_target = window.resample(&sample.hand_mask);
+        let occlusion = window.resample(&sample.occlusion_mask);
+        let hand_occluder = object_target
+            .iter()
+            .zip(&occlusion)
+            .map(|(a, b)| a.max(*b))
+            .collect();
+        let dense = DenseHand::new(model)?;
+        let hand_vertices = initial_hand(model, &sample.hand);
+        let contact_map = contact_map(&dense, sample)?;
+        let hand_contacts: Vec<f32> = crate::kernels::contact::cpu::sparse_gather(
+            &contact_map,
+            &hand_vertices.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+        )
+        .iter()
+        .map(|&x| x as f32)
+        .collect();
+        let object_contacts = sample.object_contact_points();
+        let c = sample.contacts.len() as f64;
+        let mean = |p: &[f32]| {
+            let mut m = [0.0f64; 3];
+            for q in p.chunks_exact(3) {
+                for k in 0..3 {
+                    m[k] += q[k] as f64 / c;
+                }
+            }
+            m
+        };
+        let (hm, om) = (mean(&hand_contacts), mean(&object_contacts));
+        let rotations = initial_rotations(cfg.initialisations, &sample.pose_priors, cfg.seed);
+        let mut init_params = Vec::new();
+        let mut init_names = Vec::new();
+        for (name, r) in rotations {
+            // Translation: the rotated template's contact centroid onto the hand's.
+            let ro: Vec<f64> = (0..3)
+                .map(|i| (0..3).map(|k| r[i * 3 + k] * om[k]).sum())
+                .collect();
+            let d6 = rot::matrix_to_rot6d(r);
+            init_params.extend(d6.iter().map(|&x| x as f32));
+            init_params.extend((0..3).map(|k| (hm[k] - ro[k]) as f32));
+            init_params.push(0.0);
+            init_names.push(name);
+        }
+        Ok(Problem {
+            window,
+            soft,
+            object_target,
+            hand_target,
+            occlusion,
+            hand_occluder,
+            object_vertices: sample
+                .object
+                .mesh
+                .vertices
+                .iter()
+                .flatten()
+                .copied()
+                .collect(),
+            object_faces: sample.object.mesh.faces.clone(),
+            object_contacts,
+            hand_vertices,
+            hand_contacts,
+            contact_map,
+            hand_faces: model.closed_faces(),
+            init_params,
+            init_names,
+        })
+    }
+
+    /// Hypotheses fitted at once.
+    pub fn batch(&self) -> usize {
+        self.init_names.len()
+    }
+}

@@ -1,0 +1,561 @@
+//! The EC-fit sample format: one directory per sample holding `sample.json` and the files it
+//! names (paths relative to the directory).
+//!
+//! ```json
+//! {
+//!   "image": "frame.jpg",
+//!   "camera": {"fx": 500, "fy": 500, "cx": 228, "cy": 128, "width": 456, "height": 256},
+//!   "masks": {"hand": "hand_mask.png", "object": "object_mask.png",
+//!             "occlusion": "occlusion_mask.png"},
+//!   "hand": {"side": "right",
+//!            "mano": {"global_orient": [3], "hand_pose": [45], "betas": [10],
+//!                     "transl": [3], "flat_hand_mean": true}},
+//!   "object": {"category": "mug", "degrees_of_scale": "scale.json"},
+//!   "contacts": [{"hand_vertex": 1204, "face": 77, "bary": [0.2, 0.3]}],
+//!   "pose_priors": [[1, 0, 0, 0, 1, 0, 0, 0, 1]]
+//! }
+//! ```
+//!
+//! * `camera`: OpenCV pinhole intrinsics in pixels of an image `width` × `height`. Masks may be
+//!   stored at another resolution of the same aspect ratio (EPIC masks are 854×480 for
+//!   456×256 frames): the intrinsics are scaled to the masks.
+//! * `masks`: PNGs (any channel layout; a pixel is set when its luma is ≥ 128), all the same
+//!   size; `occlusion` is optional (pixels excluded from the object's mask loss).
+//! * `hand`: MANO axis-angle parameters (e.g. WiLoR's, converted), or `"mesh": "hand.obj"` /
+//!   `.ply` — a posed 778-vertex hand in the camera frame (then stage 3 is skipped: it
+//!   optimises MANO parameters).
+//! * `object`: a `category` and either `degrees_of_scale` (a JSON file, see
+//!   `object::scale`) applied to the procedural template, `template` (an OBJ in metres,
+//!   object frame), or neither (the procedural template as is).
+//! * `contacts`: bijective pairs — a vertex of the 3106-vertex dense hand and an object surface
+//!   point, face index and barycentrics (b0, b1, 1 − b0 − b1) on that face's corners.
+//! * `pose_priors`: optional category pose priors, row-major rotation matrices (object → camera).
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::hand::dense::NUM_DENSE_VERTS;
+use crate::hand::model::NUM_VERTS;
+use crate::hand::Side;
+use crate::object::scale::{scale_to, DegreesOfScale};
+use crate::object::{Category, Template};
+
+/// Pinhole intrinsics (pixels) of an image `width` × `height`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
+pub struct Camera {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Camera {
+    /// The same camera for an image of `width` × `height` (the aspect ratio must agree to 1 %).
+    pub fn resized(&self, width: usize, height: usize) -> Result<Camera> {
+        let (sx, sy) = (
+            width as f32 / self.width as f32,
+            height as f32 / self.height as f32,
+        );
+        if (sx / sy - 1.0).abs() > 0.01 {
+            return Err(Error::Invalid(format!(
+                "masks are {width}×{height} but camera.width/height are {}×{}: not the same aspect ratio",
+                self.width, self.height
+            )));
+        }
+        Ok(Camera {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+            width,
+            height,
+        })
+    }
+}
+
+/// A binary mask, row-major [height × width], 0 or 1.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mask {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Mask {
+    /// An empty mask.
+    pub fn zeros(width: usize, height: usize) -> Mask {
+        Mask {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    /// Reads a PNG (luma ≥ 128 is set).
+    pub fn load(path: &Path) -> Result<Mask> {
+        let img = image::open(path)
+            .map_err(|e| Error::format(path.display().to_string(), format!("mask image: {e}")))?
+            .to_luma8();
+        let (w, h) = img.dimensions();
+        Ok(Mask {
+            width: w as usize,
+            height: h as usize,
+            data: img.pixels().map(|p| (p.0[0] >= 128) as u8 as f32).collect(),
+        })
+    }
+
+    /// Writes a PNG (0 / 255).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let img = image::GrayImage::from_fn(self.width as u32, self.height as u32, |x, y| {
+            image::Luma([if self.data[y as usize * self.width + x as usize] > 0.5 {
+                255
+            } else {
+                0
+            }])
+        });
+        img.save(path)
+            .map_err(|e| Error::format(path.display().to_string(), format!("writing PNG: {e}")))
+    }
+
+    /// Number of set pixels.
+    pub fn area(&self) -> usize {
+        self.data.iter().filter(|&&v| v > 0.5).count()
+    }
+}
+
+/// MANO parameters of the hand initialisation (axis-angle, radians; metres).
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+pub struct ManoParams {
+    pub global_orient: Vec<f32>,
+    pub hand_pose: Vec<f32>,
+    #[serde(default = "zero_betas")]
+    pub betas: Vec<f32>,
+    pub transl: Vec<f32>,
+    #[serde(default = "yes")]
+    pub flat_hand_mean: bool,
+}
+
+fn zero_betas() -> Vec<f32> {
+    vec![0.0; 10]
+}
+fn yes() -> bool {
+    true
+}
+
+/// How the hand is initialised.
+#[derive(Clone, Debug, PartialEq)]
+pub enum HandInit {
+    Mano(ManoParams),
+    /// A posed 778-vertex hand [778 × 3], camera frame, metres.
+    Mesh(Vec<f32>),
+}
+
+/// One bijective contact pair.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
+pub struct Contact {
+    /// Vertex of the 3106-vertex dense hand.
+    pub hand_vertex: u32,
+    /// Object face.
+    pub face: u32,
+    /// (b0, b1); the third corner's weight is 1 − b0 − b1.
+    pub bary: [f32; 2],
+}
+
+/// A loaded, validated sample.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    /// The directory (or a synthetic sample's name).
+    pub name: String,
+    pub image: Option<image::RgbImage>,
+    /// Intrinsics at the masks' resolution.
+    pub camera: Camera,
+    pub hand_mask: Mask,
+    pub object_mask: Mask,
+    pub occlusion_mask: Mask,
+    pub side: Side,
+    pub hand: HandInit,
+    /// The object template, already scaled (object frame, metres).
+    pub object: Template,
+    pub contacts: Vec<Contact>,
+    /// Category pose priors, row-major rotation matrices.
+    pub pose_priors: Vec<[f32; 9]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MasksJson {
+    hand: PathBuf,
+    object: PathBuf,
+    #[serde(default)]
+    occlusion: Option<PathBuf>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HandJson {
+    side: String,
+    #[serde(default)]
+    mano: Option<ManoParams>,
+    #[serde(default)]
+    mesh: Option<PathBuf>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectJson {
+    category: String,
+    #[serde(default)]
+    degrees_of_scale: Option<PathBuf>,
+    #[serde(default)]
+    template: Option<PathBuf>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SampleJson {
+    image: PathBuf,
+    camera: Camera,
+    masks: MasksJson,
+    hand: HandJson,
+    object: ObjectJson,
+    contacts: Vec<Contact>,
+    #[serde(default)]
+    pose_priors: Vec<Vec<f32>>,
+}
+
+fn field(path: &Path, what: String) -> Error {
+    Error::format(path.display().to_string(), what)
+}
+
+impl Sample {
+    /// Reads `dir/sample.json` and the files it names; every check names the field at fault.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Sample> {
+        let dir = dir.as_ref();
+        let json_path = dir.join("sample.json");
+        let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
+        let j: SampleJson = serde_json::from_str(&text)
+            .map_err(|e| field(&json_path, format!("sample JSON: {e}")))?;
+        let bad = |what: String| field(&json_path, what);
+        let cam = j.camera;
+        for (n, v) in [("fx", cam.fx), ("fy", cam.fy)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(format!("camera.{n} = {v} must be a positive number")));
+            }
+        }
+        if !(cam.cx.is_finite() && cam.cy.is_finite()) || cam.width == 0 || cam.height == 0 {
+            return Err(bad(format!("camera has a bad centre or size: {cam:?}")));
+        }
+        let image = crate::io::image::load_rgb(dir.join(&j.image))?;
+        let load_mask = |p: &Path| Mask::load(&dir.join(p));
+        let hand_mask = load_mask(&j.masks.hand)?;
+        let object_mask = load_mask(&j.masks.object)?;
+        let occlusion_mask = match &j.masks.occlusion {
+            Some(p) => load_mask(p)?,
+            None => Mask::zeros(hand_mask.width, hand_mask.height),
+        };
+        for (name, m) in [
+            ("masks.object", &object_mask),
+            ("masks.occlusion", &occlusion_mask),
+        ] {
+            if (m.width, m.height) != (hand_mask.width, hand_mask.height) {
+                return Err(bad(format!(
+                    "{name} is {}×{} but masks.hand is {}×{}",
+                    m.width, m.height, hand_mask.width, hand_mask.height
+                )));
+            }
+        }
+        if object_mask.area() == 0 {
+            return Err(bad("masks.object is empty".into()));
+        }
+        let camera = cam
+            .resized(hand_mask.width, hand_mask.height)
+            .map_err(|e| bad(format!("masks: {e}")))?;
+        let side = match j.hand.side.as_str() {
+            "right" => Side::Right,
+            "left" => Side::Left,
+            s => {
+                return Err(bad(format!(
+                    "hand.side must be \"right\" or \"left\", not {s:?}"
+                )))
+            }
+        };
+        let hand = match (j.hand.mano, j.hand.mesh) {
+            (Some(m), None) => {
+                for (n, v, len) in [
+                    ("global_orient", &m.global_orient, 3),
+                    ("hand_pose", &m.hand_pose, 45),
+                    ("betas", &m.betas, 10),
+                    ("transl", &m.transl, 3),
+                ] {
+                    if v.len() != len {
+                        return Err(bad(format!(
+                            "hand.mano.{n} has {} numbers, expected {len}",
+                            v.len()
+                        )));
+                    }
+                    if v.iter().any(|x| !x.is_finite()) {
+                        return Err(bad(format!("hand.mano.{n} holds a non-finite number")));
+                    }
+                }
+                HandInit::Mano(m)
+            }
+            (None, Some(p)) => HandInit::Mesh(load_hand_mesh(&dir.join(p))?),
+            _ => return Err(bad("hand needs exactly one of `mano` and `mesh`".into())),
+        };
+        let category = Category::from_name(&j.object.category);
+        let object = match (&j.object.template, &j.object.degrees_of_scale) {
+            (Some(t), None) => crate::object::load::load_obj(dir.join(t), category)?,
+            (None, Some(s)) => {
+                let p = dir.join(s);
+                let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+                let dos = DegreesOfScale::from_json(&category, &text)
+                    .map_err(|e| field(&p, format!("object.degrees_of_scale: {e}")))?;
+                scale_to(&Template::procedural(&category)?, &dos)?
+            }
+            (None, None) => {
+                Template::procedural(&category).map_err(|e| bad(format!("object.category: {e}")))?
+            }
+            (Some(_), Some(_)) => {
+                return Err(bad(
+                    "object takes `template` or `degrees_of_scale`, not both".into(),
+                ))
+            }
+        };
+        let pose_priors = j
+            .pose_priors
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let m: [f32; 9] = r.as_slice().try_into().map_err(|_| {
+                    bad(format!(
+                        "pose_priors[{i}] has {} numbers, expected 9",
+                        r.len()
+                    ))
+                })?;
+                check_rotation(&m).map_err(|e| bad(format!("pose_priors[{i}]: {e}")))?;
+                Ok(m)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let s = Sample {
+            name: dir.display().to_string(),
+            image: Some(image),
+            camera,
+            hand_mask,
+            object_mask,
+            occlusion_mask,
+            side,
+            hand,
+            object,
+            contacts: j.contacts,
+            pose_priors,
+        };
+        s.validate().map_err(|e| bad(e.to_string()))?;
+        Ok(s)
+    }
+
+    /// Checks the contacts against the meshes and the masks against each other.
+    pub fn validate(&self) -> Result<()> {
+        if self.contacts.is_empty() {
+            return Err(Error::Invalid(
+                "contacts is empty: EC-fit needs at least one pair".into(),
+            ));
+        }
+        let nf = self.object.mesh.faces.len();
+        for (i, c) in self.contacts.iter().enumerate() {
+            if c.hand_vertex as usize >= NUM_DENSE_VERTS {
+                return Err(Error::Invalid(format!(
+                    "contacts[{i}].hand_vertex = {} is past the {NUM_DENSE_VERTS} dense-hand vertices",
+                    c.hand_vertex
+                )));
+            }
+            if c.face as usize >= nf {
+                return Err(Error::Invalid(format!(
+                    "contacts[{i}].face = {} is past the object's {nf} faces",
+                    c.face
+                )));
+            }
+            let b2 = 1.0 - c.bary[0] - c.bary[1];
+            if c.bary
+                .iter()
+                .chain([&b2])
+                .any(|b| !(b.is_finite() && (-1e-4..=1.0001).contains(b)))
+            {
+                return Err(Error::Invalid(format!(
+                    "contacts[{i}].bary = {:?} is not inside the triangle (each of b0, b1, 1 − b0 − b1 in [0, 1])",
+                    c.bary
+                )));
+            }
+        }
+        let (w, h) = (self.hand_mask.width, self.hand_mask.height);
+        for (n, m) in [
+            ("object", &self.object_mask),
+            ("occlusion", &self.occlusion_mask),
+        ] {
+            if (m.width, m.height) != (w, h) || m.data.len() != w * h {
+                return Err(Error::Invalid(format!(
+                    "masks.{n} is not {w}×{h} like masks.hand"
+                )));
+            }
+        }
+        if let HandInit::Mesh(v) = &self.hand {
+            if v.len() != NUM_VERTS * 3 {
+                return Err(Error::Invalid(format!(
+                    "hand.mesh has {} vertices, expected {NUM_VERTS}",
+                    v.len() / 3
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The template-frame positions [C × 3] of the object contact points.
+    pub fn object_contact_points(&self) -> Vec<f32> {
+        let v = &self.object.mesh.vertices;
+        self.contacts
+            .iter()
+            .flat_map(|c| {
+                let f = self.object.mesh.faces[c.face as usize];
+                let w = [c.bary[0], c.bary[1], 1.0 - c.bary[0] - c.bary[1]];
+                (0..3).map(move |k| (0..3).map(|i| w[i] * v[f[i] as usize][k]).sum::<f32>())
+            })
+            .collect()
+    }
+}
+
+fn check_rotation(m: &[f32; 9]) -> Result<()> {
+    for r in 0..3 {
+        for c in 0..3 {
+            let d: f32 = (0..3).map(|k| m[r * 3 + k] * m[c * 3 + k]).sum();
+            let want = if r == c { 1.0 } else { 0.0 };
+            if !((d - want).abs() < 1e-3) {
+                return Err(Error::Invalid(
+                    "not a rotation matrix (rows not orthonormal)".into(),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A posed 778-vertex hand from OBJ or ASCII PLY (vertex positions only).
+fn load_hand_mesh(path: &Path) -> Result<Vec<f32>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |m: String| Error::format(path.display().to_string(), m);
+    let mut v = Vec::new();
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    if ext.eq_ignore_ascii_case("ply") {
+        let mut lines = text.lines();
+        let mut count = None;
+        for line in lines.by_ref() {
+            let t: Vec<&str> = line.split_whitespace().collect();
+            match t.as_slice() {
+                ["format", f, ..] if *f != "ascii" => {
+                    return Err(bad(format!("PLY format `{f}`: only ascii is read")))
+                }
+                ["element", "vertex", n] => count = n.parse::<usize>().ok(),
+                ["end_header"] => break,
+                _ => {}
+            }
+        }
+        let n = count.ok_or_else(|| bad("PLY header has no `element vertex N`".into()))?;
+        for (i, line) in lines.take(n).enumerate() {
+            let xyz: Vec<f32> = line
+                .split_whitespace()
+                .take(3)
+                .map(|s| s.parse::<f32>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| bad(format!("PLY vertex {i}: `{line}`")))?;
+            if xyz.len() != 3 {
+                return Err(bad(format!("PLY vertex {i}: `{line}`")));
+            }
+            v.extend(xyz);
+        }
+    } else {
+        for (i, line) in text.lines().enumerate() {
+            if let Some(rest) = line.strip_prefix("v ") {
+                let xyz: Vec<f32> = rest
+                    .split_whitespace()
+                    .take(3)
+                    .map(|s| s.parse::<f32>())
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(|_| bad(format!("line {}: `{line}`", i + 1)))?;
+                if xyz.len() != 3 {
+                    return Err(bad(format!("line {}: `{line}`", i + 1)));
+                }
+                v.extend(xyz);
+            }
+        }
+    }
+    if v.len() != NUM_VERTS * 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(bad(format!(
+            "hand mesh has {} vertices (expected {NUM_VERTS}) or a non-finite coordinate",
+            v.len() / 3
+        )));
+    }
+    Ok(v)
+}
+
+impl Sample {
+    /// Writes the sample in the on-disk format (`sample.json`, `image.png`, the masks); the
+    /// object is saved as `object.obj` so that any template round-trips.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let img = match &self.image {
+            Some(i) => i.clone(),
+            None => image::RgbImage::new(self.camera.width as u32, self.camera.height as u32),
+        };
+        let p = dir.join("image.png");
+        img.save(&p)
+            .map_err(|e| Error::format(p.display().to_string(), format!("writing PNG: {e}")))?;
+        self.hand_mask.save(&dir.join("hand_mask.png"))?;
+        self.object_mask.save(&dir.join("object_mask.png"))?;
+        self.occlusion_mask.save(&dir.join("occlusion_mask.png"))?;
+        let verts: Vec<f32> = self
+            .object
+            .mesh
+            .vertices
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        crate::io::obj::write_obj(
+            dir.join("object.obj"),
+            "EC-fit sample object template (object frame, metres)",
+            &verts,
+            &self.object.mesh.faces,
+        )?;
+        let hand = match &self.hand {
+            HandInit::Mano(m) => serde_json::json!({"side": side_name(self.side), "mano": m}),
+            HandInit::Mesh(v) => {
+                crate::io::obj::write_obj(dir.join("hand.obj"), "hand initialisation", v, &[])?;
+                serde_json::json!({"side": side_name(self.side), "mesh": "hand.obj"})
+            }
+        };
+        let json = serde_json::json!({
+            "image": "image.png",
+            "camera": self.camera,
+            "masks": {"hand": "hand_mask.png", "object": "object_mask.png",
+                      "occlusion": "occlusion_mask.png"},
+            "hand": hand,
+            "object": {"category": self.object.category.name(), "template": "object.obj"},
+            "contacts": self.contacts,
+            "pose_priors": self.pose_priors.iter().map(|r| r.to_vec()).collect::<Vec<_>>(),
+        });
+        let p = dir.join("sample.json");
+        let text = serde_json::to_string_pretty(&json)
+            .map_err(|e| Error::format(p.display().to_string(), e.to_string()))?;
+        std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
+    }
+}
+
+fn side_name(s: Side) -> &'static str {
+    match s {
+        Side::Right => "right",
+        Side::Left => "left",
+    }
+}

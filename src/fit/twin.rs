@@ -1,0 +1,171 @@
+//! The CPU twin of EC-fit's object-stage loss and its gradient, in f64, composed of the kernel
+//! twins: what the GPU stages must compute (checked in `kernels-tests/fit.rs`, and by central
+//! differences there).
+
+use super::config::FitConfig;
+use super::object_stage::{ObjectTerms, SLOTS};
+use super::problem::Problem;
+use crate::kernels::{contact, mask_loss, prior, rigid, sdf_grid};
+use crate::render::soft::cpu::soft_silhouette;
+
+/// The hand's signed-distance grid as the GPU built it ([N × 4] rows, column 0 = ψ).
+pub struct GridRef<'a> {
+    pub spec: &'a sdf_grid::GridSpec,
+    pub values: &'a [f32],
+}
+
+/// One hypothesis: its loss row (the GPU's layout, see `object_stage`), the weighted total,
+/// and ∂total/∂params.
+pub fn object_loss(
+    p: &Problem,
+    cfg: &FitConfig,
+    terms: ObjectTerms,
+    grid: &GridRef,
+    params: &[f64; 10],
+) -> ([f64; SLOTS], f64, [f64; 10]) {
+    let w = &cfg.weights;
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let mut row = [0.0; SLOTS];
+    let oc = rigid::cpu::rigid_forward(params, &f(&p.object_contacts));
+    let (lc, g_oc) = contact::cpu::contact_loss(&f(&p.hand_contacts), &oc);
+    row[0] = lc;
+    let g_oc: Vec<f64> = g_oc.iter().map(|g| g * w.contact as f64).collect();
+    let mut grad = rigid::cpu::rigid_backward(params, &f(&p.object_contacts), &g_oc);
+    if terms == ObjectTerms::Contact {
+        return (row, w.contact as f64 * lc, grad);
+    }
+    let tv = f(&p.object_vertices);
+    let verts = rigid::cpu::rigid_forward(params, &tv);
+    let v32: Vec<f32> = verts.iter().map(|&x| x as f32).collect();
+    let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.object_faces, None);
+    // ∂(w L_iou + λ L_c)/∂α from the twin's ∂(L_iou + λ' L_c) with λ' = λ / w.
+    let (wi, wc) = (w.object_mask as f64, w.object_centroid as f64);
+    let (li, lcen, g_alpha) = if wi > 0.0 {
+        let (a, b, g) = mask_loss::cpu::mask_loss(
+            p.soft.width,
+            wc / wi,
+            &alpha,
+            &p.object_target,
+            &p.hand_target,
+            &p.occlusion,
+        );
+        (a, b, g.iter().map(|x| x * wi).collect::<Vec<f64>>())
+    } else {
+        mask_loss::cpu::mask_loss(
+            p.soft.width,
+            wc,
+            &alpha,
+            &p.object_target,
+            &p.hand_target,
+            &p.occlusion,
+        )
+    };
+    row[1] = li;
+    row[2] = lcen;
+    let ga32: Vec<f32> = g_alpha.iter().map(|&x| x as f32).collect();
+    let (_, g_sil) = soft_silhouette(&p.soft, &v32, &p.object_faces, Some(&ga32));
+    let (pen, g_pen) =
+        sdf_grid::cpu::penetration(grid.spec, grid.values, &verts, w.object_penetration as f64);
+    row[3] = pen;
+    let g_v: Vec<f64> = g_sil.iter().zip(&g_pen).map(|(a, b)| a + b).collect();
+    let g_rest = rigid::cpu::rigid_backward(params, &tv, &g_v);
+    let mut quad = [0.0; 10];
+    quad[9] = w.scale as f64;
+    let (lq, _, g_prior) = prior::cpu::param_prior(params, &[0.0; 10], &quad, &[0.0; 10]);
+    row[4] = lq;
+    for k in 0..10 {
+        grad[k] += g_rest[k] + g_prior[k];
+    }
+    let total = w.contact as f64 * row[0] + wi * row[1] + wc * row[2] + row[3] + row[4];
+    (row, total, grad)
+}
+
+/// The fixed inputs of the stage-3 twin: the fitted object's contact points [C × 3] (camera
+/// frame) and its signed-distance grid.
+pub struct HandFixed<'a> {
+    pub object_contacts: &'a [f32],
+    pub grid: GridRef<'a>,
+    /// Θ₀ [45] and the MANO betas / mean convention of the initialisation.
+    pub pose_init: &'a [f32],
+    pub betas: &'a [f32],
+    pub flat_hand_mean: bool,
+}
+
+/// Stage 3 for one hand: its loss row (the GPU's layout, see `hand_stage`), the weighted total,
+/// and the gradient [51] = (∂/∂global_orient [3], ∂/∂hand_pose [45], ∂/∂transl [3]).
+pub fn hand_loss(
+    p: &Problem,
+    cfg: &FitConfig,
+    model: &crate::hand::ManoModel,
+    fixed: &HandFixed,
+    x: &[f64; 51],
+) -> crate::Result<([f64; SLOTS], f64, Vec<f64>)> {
+    use crate::hand::mano::{backward_cpu, forward_cpu_f64};
+    use crate::hand::HandPose;
+    let w = &cfg.weights;
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let betas = f(fixed.betas);
+    let (orient, pose, transl) = (&x[0..3], &x[3..48], [x[48], x[49], x[50]]);
+    let fwd = forward_cpu_f64(
+        model,
+        HandPose::AxisAngle,
+        fixed.flat_hand_mean,
+        &betas,
+        orient,
+        pose,
+        transl,
+    );
+    let verts = fwd.vertices;
+    let v32: Vec<f32> = verts.iter().map(|&v| v as f32).collect();
+    let mut row = [0.0; SLOTS];
+    let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.hand_faces, None);
+    let none = vec![0.0f32; alpha.len()];
+    let (wi, wc) = (w.hand_mask as f64, w.hand_centroid as f64);
+    let (li, lc, g_alpha) = mask_loss::cpu::mask_loss(
+        p.soft.width,
+        if wi > 0.0 { wc / wi } else { wc },
+        &alpha,
+        &p.hand_target,
+        &none,
+        &p.hand_occluder,
+    );
+    let scale = if wi > 0.0 { wi } else { 1.0 };
+    row[1] = li;
+    row[2] = lc;
+    let ga32: Vec<f32> = g_alpha.iter().map(|&g| (g * scale) as f32).collect();
+    let (_, g_sil) = soft_silhouette(&p.soft, &v32, &p.hand_faces, Some(&ga32));
+    let hc = contact::cpu::sparse_gather(&p.contact_map, &verts);
+    let (lcon, g_o) = contact::cpu::contact_loss(&hc, &f(fixed.object_contacts));
+    row[0] = lcon;
+    let g_h: Vec<f64> = g_o.iter().map(|g| -g * w.hand_contact as f64).collect();
+    let g_con = contact::cpu::sparse_gather(&p.contact_map.transpose(), &g_h);
+    let (pen, g_pen) = sdf_grid::cpu::penetration(
+        fixed.grid.spec,
+        fixed.grid.values,
+        &verts,
+        w.hand_penetration as f64,
+    );
+    row[3] = pen;
+    let g_v: Vec<f64> = (0..verts.len())
+        .map(|i| g_sil[i] + g_con[i] + g_pen[i])
+        .collect();
+    let g = backward_cpu(
+        model,
+        HandPose::AxisAngle,
+        fixed.flat_hand_mean,
+        &betas,
+        orient,
+        pose,
+        transl,
+        &g_v,
+        None,
+    )?;
+    let wr2 = (w.hand_regulariser as f64).powi(2);
+    let (_, ln, g_reg) = prior::cpu::param_prior(pose, &f(fixed.pose_init), &[0.0; 45], &[wr2; 45]);
+    row[5] = ln;
+    let mut grad = g.global_orient.clone();
+    grad.extend(g.hand_pose.iter().zip(&g_reg).map(|(a, b)| a + b));
+    grad.extend(g.transl);
+    let total = w.hand_contact as f64 * lcon + wi * li + wc * lc + pen + ln;
+    Ok((row, total, grad))
+}
