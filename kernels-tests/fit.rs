@@ -92,10 +92,12 @@ fn sample_round_trips_and_bad_fields_are_named() {
 
 /// A small problem: 4 hypotheses, a 20-pixel window.
 fn small() -> (FitConfig, Problem) {
-    let mut cfg = FitConfig::default();
-    cfg.initialisations = 4;
-    cfg.render_size = 20;
-    cfg.sdf_pitch = 0.006;
+    let cfg = FitConfig {
+        initialisations: 4,
+        render_size: 20,
+        sdf_pitch: 0.006,
+        ..Default::default()
+    };
     let p = Problem::new(&sample().sample, model(), &cfg).unwrap();
     (cfg, p)
 }
@@ -219,13 +221,15 @@ fn twin_gradient_matches_central_differences() {
 #[test]
 fn short_fit_aligns_the_object_and_writes_its_outputs() {
     let s = sample();
-    let mut cfg = FitConfig::default();
-    cfg.initialisations = 4;
-    cfg.render_size = 48;
+    let mut cfg = FitConfig {
+        initialisations: 4,
+        render_size: 48,
+        steps_per_submit: 20,
+        ..Default::default()
+    };
     cfg.stage1.steps = 120;
     cfg.stage2.steps = 20;
     cfg.stage3.steps = 10;
-    cfg.steps_per_submit = 20;
     // A device of its own: the submit counter is per device and other tests run meanwhile.
     let own = hopgpu::Gpu::new().unwrap();
     let before = own.submit_count();

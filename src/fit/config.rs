@@ -112,7 +112,7 @@ impl Default for FitConfig {
             sigma: 1e-4,
             faces_per_pixel: 100,
             steps_per_submit: 25,
-            sdf_pitch: 0.004,
+            sdf_pitch: 0.005,
             adam_betas: [0.9, 0.999],
             adam_eps: 1e-8,
         }
@@ -141,10 +141,14 @@ impl FitConfig {
         if self.steps_per_submit == 0 || self.steps_per_submit > 200 {
             return bad("steps_per_submit (1..=200)");
         }
-        if !(self.sigma > 0.0) || self.faces_per_pixel == 0 || self.faces_per_pixel > 128 {
+        if self.sigma.is_nan()
+            || self.sigma <= 0.0
+            || self.faces_per_pixel == 0
+            || self.faces_per_pixel > 128
+        {
             return bad("sigma / faces_per_pixel");
         }
-        if !(self.sdf_pitch >= 5e-4) {
+        if self.sdf_pitch.is_nan() || self.sdf_pitch < 5e-4 {
             return bad("sdf_pitch (≥ 0.5 mm)");
         }
         if !(self.window_margin >= 0.0 && self.window_margin <= 2.0) {

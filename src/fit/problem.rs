@@ -98,7 +98,7 @@ pub struct Problem {
     pub window: Window,
     pub soft: SoftSettings,
     /// Window-resampled masks [h × w]: object target, hand, occlusion, and the hand's own
-    /// occluder for stage 3 (object ∪ occlusion).
+    /// occluder for stage 3 (object ∪ (occlusion ∖ hand)).
     pub object_target: Vec<f32>,
     pub hand_target: Vec<f32>,
     pub occlusion: Vec<f32>,
@@ -245,10 +245,11 @@ impl Problem {
         let object_target = window.resample(&sample.object_mask);
         let hand_target = window.resample(&sample.hand_mask);
         let occlusion = window.resample(&sample.occlusion_mask);
-        let hand_occluder = object_target
-            .iter()
-            .zip(&occlusion)
-            .map(|(a, b)| a.max(*b))
+        // The hand is hidden where the object is, and where the occlusion mask says so — but
+        // not on its own pixels, which the occlusion mask includes where the hand covers the
+        // object.
+        let hand_occluder = (0..object_target.len())
+            .map(|i| object_target[i].max(occlusion[i] * (1.0 - hand_target[i])))
             .collect();
         let dense = DenseHand::new(model)?;
         let hand_vertices = initial_hand(model, &sample.hand);

@@ -431,7 +431,7 @@ fn check_rotation(m: &[f32; 9]) -> Result<()> {
         for c in 0..3 {
             let d: f32 = (0..3).map(|k| m[r * 3 + k] * m[c * 3 + k]).sum();
             let want = if r == c { 1.0 } else { 0.0 };
-            if !((d - want).abs() < 1e-3) {
+            if (d - want).abs().is_nan() || (d - want).abs() >= 1e-3 {
                 return Err(Error::Invalid(
                     "not a rotation matrix (rows not orthonormal)".into(),
                 ));

@@ -340,8 +340,8 @@ fn perturb(t: &ManoParams, rng: &mut Lcg) -> ManoParams {
     let mut p = t.clone();
     let dir = rng.dir();
     let mag = 0.010 + 0.010 * rng.unit();
-    for k in 0..3 {
-        p.transl[k] += (dir[k] * mag) as f32;
+    for (t, d) in p.transl.iter_mut().zip(dir) {
+        *t += (d * mag) as f32;
     }
     let noise = rot::axis_angle_to_matrix(rng.dir().map(|x| x * 10f64.to_radians()));
     let g = rot::axis_angle_to_matrix([
@@ -572,9 +572,9 @@ pub fn evaluate(
     };
     let (cov, _) = hard_mask(&set, &r.object_final, &s.sample.object.mesh.faces);
     let (mut inter, mut uni) = (0usize, 0usize);
-    for i in 0..cov.len() {
+    for (i, &c) in cov.iter().enumerate() {
         let keep = s.sample.occlusion_mask.data[i] < 0.5;
-        let a = cov[i] == 1 && keep;
+        let a = c == 1 && keep;
         let b = s.sample.object_mask.data[i] > 0.5 && keep;
         inter += (a && b) as usize;
         uni += (a || b) as usize;
