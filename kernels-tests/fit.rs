@@ -358,13 +358,23 @@ fn gpu_hand_loss_and_gradient_match_the_f64_twin_and_differences() {
     let gr: Vec<f32> = idx.iter().map(|&i| row[i]).collect();
     assert_close("stage-3 losses, GPU vs twin", &gr, &wr, 1e-3);
     assert_eq!(row.len(), HAND_SLOTS);
-    // The twin against central differences, with the regulariser's reference moved.
+    // The twin against central differences, with the regulariser's reference moved, the
+    // blur radius tripled (no jumps where faces enter a pixel's list, see the object test)
+    // and steps well above the f32 rounding of the silhouette twin's vertices.
     let fixed = HandFixed {
         pose_init: &pose0,
         ..fixed
     };
+    // A 40-pixel window and 128 faces per pixel keep the cut to the nearest k from binding.
+    let cfg = FitConfig {
+        render_size: 40,
+        faces_per_pixel: 128,
+        ..cfg
+    };
+    let mut p = Problem::new(&sample().sample, model(), &cfg).unwrap();
+    p.soft.blur_radius_ndc *= 3.0;
     let (_, _, ana) = hand_loss(&p, &cfg, model(), &fixed, &x).unwrap();
-    let eps = 1e-6;
+    let eps = 3e-5;
     let coords = [0usize, 2, 5, 17, 30, 47, 48, 50];
     let num: Vec<f32> = coords
         .iter()
