@@ -27,6 +27,7 @@ mod rotations;
 mod sdf;
 mod shaders;
 mod soft;
+mod soft_bin;
 mod softmax;
 mod subdivide;
 mod wilor;

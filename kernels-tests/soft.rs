@@ -1,3 +1,6 @@
+//! The soft rasteriser families — soft_common.wgsl (the shared prelude), soft_bin (binning,
+//! see soft_bin.rs), soft (forward, hard mask) and soft_grad (backward) — against the f64 twins.
+
 use crate::common::*;
 use hopgpu::kernels::{sdf, soft};
 use hopgpu::render::soft::{cpu, SoftSettings};
@@ -120,7 +123,7 @@ fn bad_settings_name_the_field() {
         .contains("faces_per_pixel"));
 }
 
-/// ∂Σ gα/∂v on the GPU (three passes, one submit).
+/// ∂Σ gα/∂v on the GPU through the single-mesh entry point (which runs its own forward).
 pub fn gpu_backward(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> Vec<f32> {
     let nv = v.len() / 3;
     let (start, corners) = soft::vertex_corners(f, nv);
@@ -136,6 +139,44 @@ pub fn gpu_backward(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> V
         let x: Vec<_> = t.iter().map(|x| p.external(x)).collect();
         soft::soft_backward(p, &s.kernel_params(), x[0], x[1], x[2], x[3], x[4], o)
     })
+}
+
+/// α [B, H, W] and ∂Σ gα/∂v [B, V, 3] of B meshes in one plan (batched forward, its state
+/// reused by the batched backward), both outputs NaN-poisoned.
+fn gpu_batch(
+    kp: &soft::SoftParams,
+    batch: usize,
+    v: &[f32],
+    f: &[[u32; 3]],
+    g: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    let nv = v.len() / 3 / batch;
+    let (start, corners) = soft::vertex_corners(f, nv);
+    let t = [
+        upload("v", &[batch, nv, 3], v),
+        upload("f", &[f.len(), 3], &sdf::face_words(f, nv).unwrap()),
+        upload("start", &[start.len()], &start),
+        upload("corners", &[corners.len()], &corners),
+        upload("g", &[batch, kp.height, kp.width], g),
+    ];
+    let alpha = poisoned("alpha", &[batch, kp.height, kp.width]);
+    let grad = poisoned("grad", &[batch, nv, 3]);
+    let gp = gpu();
+    let mut plan = hopgpu::PlanBuilder::new(gp);
+    let x: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+    let (a, gr) = (plan.external(&alpha), plan.external(&grad));
+    let fwd = soft::soft_silhouette_batch(&mut plan, kp, batch, x[0], x[1], a).unwrap();
+    soft::soft_backward_batch(&mut plan, &fwd, x[2], x[3], x[4], gr).unwrap();
+    plan.build().unwrap().run(gp).unwrap();
+    (gp.download(&alpha).unwrap(), gp.download(&grad).unwrap())
+}
+
+fn twin(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (a, gr) = cpu::soft_silhouette(s, v, f, Some(g));
+    (
+        a.iter().map(|&x| x as f32).collect(),
+        gr.iter().map(|&x| x as f32).collect(),
+    )
 }
 
 #[test]
@@ -301,4 +342,144 @@ fn winding_number_is_right_inside_and_outside_the_pool_templates() {
         (w(Category::Mug, [0.0, 0.05, wall]) - 1.0).abs() < 1e-6,
         "the mug's wall"
     );
+}
+
+/// `v` scaled by `k` about its centroid and moved by `d`.
+fn moved(v: &[f32], k: f32, d: [f32; 3]) -> Vec<f32> {
+    let n = (v.len() / 3) as f32;
+    let c: Vec<f32> = (0..3)
+        .map(|i| v.iter().skip(i).step_by(3).sum::<f32>() / n)
+        .collect();
+    v.chunks_exact(3)
+        .flat_map(|p| [0, 1, 2].map(|i| c[i] + k * (p[i] - c[i]) + d[i]))
+        .collect()
+}
+
+/// `layers` octahedra one behind the other (2 mm apart, slightly shifted and turned), so that
+/// central pixels have up to 8 · layers candidates.
+fn layered(layers: usize) -> (Vec<f32>, Vec<[u32; 3]>) {
+    let (mut v, mut f) = (Vec::new(), Vec::new());
+    for l in 0..layers {
+        let (o, of) = octahedron(0.1 + 0.0007 * l as f32);
+        let (sn, cs) = (0.3 * l as f32).sin_cos();
+        let base = (v.len() / 3) as u32;
+        v.extend(o.chunks_exact(3).flat_map(|p| {
+            [
+                cs * p[0] - sn * p[1] + 0.002 * (l % 5) as f32,
+                sn * p[0] + cs * p[1] - 0.0015 * (l % 3) as f32,
+                p[2] + 0.002 * l as f32,
+            ]
+        }));
+        f.extend(of.iter().map(|t| t.map(|i| i + base)));
+    }
+    (v, f)
+}
+
+#[test]
+fn batched_meshes_match_single_mesh_runs_and_the_twin() {
+    let (v, f) = octahedron(0.12);
+    let mut rng = Rng::new(202);
+    for &(w, h, k) in &[(33usize, 17usize, 8usize), (13, 21, 3)] {
+        let s = settings(w, h, k);
+        let meshes = [
+            v.clone(),
+            moved(&v, 0.7, [0.03, -0.02, 0.05]),
+            moved(&v, 1.3, [-0.02, 0.01, -0.05]),
+        ];
+        let all: Vec<f32> = meshes.iter().flatten().copied().collect();
+        let g = rng.vec(3 * w * h, 1.0);
+        let (alpha, grad) = gpu_batch(&s.kernel_params(), 3, &all, &f, &g);
+        for (b, m) in meshes.iter().enumerate() {
+            let gb = &g[b * w * h..(b + 1) * w * h];
+            let (ta, tg) = twin(&s, m, &f, gb);
+            let (ga, gg) = (
+                &alpha[b * w * h..(b + 1) * w * h],
+                &grad[b * 18..(b + 1) * 18],
+            );
+            assert_close(&format!("batch α[{b}] {w}x{h} k{k}"), ga, &ta, 1e-4);
+            assert_close(&format!("batch ∂v[{b}] {w}x{h} k{k}"), gg, &tg, 1e-4);
+            let (sa, sg) = gpu_batch(&s.kernel_params(), 1, m, &f, gb);
+            assert_close(&format!("batch vs single α[{b}]"), ga, &sa, 1e-5);
+            assert_close(&format!("batch vs single ∂v[{b}]"), gg, &sg, 1e-5);
+        }
+    }
+}
+
+#[test]
+fn more_than_k_candidates_keep_exactly_the_k_nearest() {
+    // 40 layers: up to ~320 candidates per pixel, past the 256-entry selection buffer (so it
+    // compacts), with k = 100 and k = 5.
+    let (v, f) = layered(40);
+    let mut rng = Rng::new(203);
+    for &(w, h, k) in &[(24usize, 20usize, 100usize), (9, 7, 5)] {
+        let s = settings(w, h, k);
+        let g = rng.vec(w * h, 1.0);
+        let (ta, tg) = twin(&s, &v, &f, &g);
+        let (ga, gg) = gpu_batch(&s.kernel_params(), 1, &v, &f, &g);
+        assert_close(&format!("truncated α {w}x{h} k{k}"), &ga, &ta, 1e-4);
+        assert_close(&format!("truncated ∂v {w}x{h} k{k}"), &gg, &tg, 1e-4);
+    }
+}
+
+#[test]
+fn tiles_past_the_list_capacity_search_all_faces() {
+    let (v, f) = layered(3);
+    let mut rng = Rng::new(204);
+    let s = settings(40, 28, 10);
+    let g = rng.vec(40 * 28, 1.0);
+    let (ta, tg) = twin(&s, &v, &f, &g);
+    for cap in [0usize, 7, 60] {
+        let mut kp = s.kernel_params();
+        kp.bin_capacity = Some(cap);
+        let (ga, gg) = gpu_batch(&kp, 1, &v, &f, &g);
+        assert_close(&format!("α with list capacity {cap}"), &ga, &ta, 1e-4);
+        assert_close(&format!("∂v with list capacity {cap}"), &gg, &tg, 1e-4);
+    }
+}
+
+#[test]
+fn plans_fit_the_binding_limits_at_1080p_and_say_when_not() {
+    let (v, f) = layered(2);
+    let nv = v.len() / 3;
+    let s = settings(1920, 1080, 100).kernel_params();
+    let (start, corners) = soft::vertex_corners(&f, nv);
+    let record = |batch: usize| -> hopgpu::Result<()> {
+        let vb: Vec<f32> = (0..batch).flat_map(|_| v.iter().copied()).collect();
+        let gp = gpu();
+        let t = [
+            gp.upload("v", &[batch, nv, 3], &vb)?,
+            gp.upload("f", &[f.len(), 3], &sdf::face_words(&f, nv)?)?,
+            gp.upload("start", &[start.len()], &start)?,
+            gp.upload("corners", &[corners.len()], &corners)?,
+        ];
+        let mut plan = hopgpu::PlanBuilder::new(gp);
+        let x: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+        let alpha = plan.temp("alpha", &[batch, 1080, 1920])?;
+        let g = plan.temp("g", &[batch, 1080, 1920])?;
+        let grad = plan.temp("grad", &[batch, nv, 3])?;
+        let fwd = soft::soft_silhouette_batch(&mut plan, &s, batch, x[0], x[1], alpha)?;
+        soft::soft_backward_batch(&mut plan, &fwd, x[2], x[3], g, grad)?;
+        plan.build().map(|_| ())
+    };
+    record(1).expect("forward + backward at 1920×1080 fits one binding per tensor");
+    let big = gpu().max_binding_bytes() as usize / (1920 * 1080 * 4) + 1;
+    let e = record(big).expect_err("a batch past the binding limit is an error");
+    assert!(e.to_string().contains("bytes"), "{e}");
+}
+
+#[test]
+fn bad_batches_and_k_are_errors() {
+    let (v, f) = octahedron(0.12);
+    let gp = gpu();
+    let tv = upload("v", &[6, 3], &v);
+    let tf = upload("f", &[8, 3], &sdf::face_words(&f, 6).unwrap());
+    let mut plan = hopgpu::PlanBuilder::new(gp);
+    let (a, b) = (plan.external(&tv), plan.external(&tf));
+    let alpha = plan.temp("alpha", &[4, 8, 8]).unwrap();
+    let s = settings(8, 8, 4).kernel_params();
+    let e = soft::soft_silhouette_batch(&mut plan, &s, 4, a, b, alpha).unwrap_err();
+    assert!(e.to_string().contains("vertices"), "{e}");
+    let s = settings(8, 8, 129).kernel_params();
+    let e = soft::soft_silhouette_batch(&mut plan, &s, 1, a, b, alpha).unwrap_err();
+    assert!(e.to_string().contains("faces_per_pixel"), "{e}");
 }

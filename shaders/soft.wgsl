@@ -5,7 +5,8 @@
 // vec4 (so each face is loaded once for eight pixels). Per pixel it counts the candidates and
 // multiplies Π (1 − p_k), p_k = sigmoid(−d_k / σ), over all of them; order does not matter while
 // there are at most k. A pixel with more goes to the spill list for soft_select, which keeps
-// exactly the k nearest by (depth, face index) as PyTorch3D's sort does.
+// exactly the k nearest by (depth, face index) as PyTorch3D's sort does (spill entries are
+// four rows of a column, so that soft_select too tests each loaded face on four pixels).
 //
 // Per pixel it writes α = 1 − Π (1 − p_k) and, for the backward, state [B, H, W, 3] = (Π (1 − p_k),
 // depth key and face of the k-th nearest candidate — NONE, NONE when all are kept).
@@ -15,7 +16,8 @@
 @group(0) @binding(4) var<storage, read> offsets: array<u32>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>;
 @group(0) @binding(6) var<storage, read_write> state: array<f32>;
-// Pixels (m · H · W + y · W + x) with more than k candidates, counted in counts[B · T].
+// Top pixels (m · H · W + y · W + x, y a multiple of 4) of the four-row column pieces holding
+// a pixel with more than k candidates, counted in counts[B · T].
 @group(0) @binding(7) var<storage, read_write> spill: array<u32>;
 
 // Invocations per workgroup: LANES / 8 tiles (8 on CPU adapters, where a workgroup is one
@@ -38,9 +40,11 @@ fn face_at(s: Span, i: u32) -> u32 {
     return select(lists[s.start + i], i, s.all);
 }
 
-// 1 − p = sigmoid(d / σ); exp overflowing to +inf gives 0, never NaN.
-fn keep_factor(d: vec4<f32>) -> vec4<f32> {
-    return 1.0 / (1.0 + exp(-d / p.sigma));
+// 1 + exp(−d / σ) = 1 / (1 − p): the forward multiplies these and takes one reciprocal per
+// pixel, Π (1 − p) = 1 / Π (1 + exp(−d / σ)) (a product overflowing to +inf gives 0, as it
+// should: Π (1 − p) is then below f32's range).
+fn inv_keep(d: vec4<f32>) -> vec4<f32> {
+    return 1.0 + exp(d * (-1.0 / p.sigma));
 }
 
 // Where an invocation works: mesh, tile, its pixel column x, the tile's first row, the tile.
@@ -67,8 +71,8 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
     let qy0 = rows(at.y0, 0u);
     let qy1 = rows(at.y0, 1u);
     let s = span(at.m, at.t);
-    var keep0 = vec4<f32>(1.0);
-    var keep1 = vec4<f32>(1.0);
+    var inv0 = vec4<f32>(1.0);
+    var inv1 = vec4<f32>(1.0);
     var n0 = vec4<u32>(0u);
     var n1 = vec4<u32>(0u);
     for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
@@ -76,73 +80,73 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
             let t = tri(at.m, face_at(s, i));
             let a = candidate4(qx, qy0, t);
             let b = candidate4(qx, qy1, t);
-            keep0 *= select(vec4<f32>(1.0), keep_factor(a.d), a.ok);
-            keep1 *= select(vec4<f32>(1.0), keep_factor(b.d), b.ok);
+            inv0 *= select(vec4<f32>(1.0), inv_keep(a.d), a.ok);
+            inv1 *= select(vec4<f32>(1.0), inv_keep(b.d), b.ok);
             n0 += select(vec4<u32>(0u), vec4<u32>(1u), a.ok);
             n1 += select(vec4<u32>(0u), vec4<u32>(1u), b.ok);
         }
     }
     if (!at.live) { return; }
-    for (var r = 0u; r < TILE; r++) {
-        let y = at.y0 + r;
+    for (var h = 0u; h < 2u; h++) {
+        let y = at.y0 + 4u * h;
         if (y >= p.height) { break; }
-        let keep = select(keep1[r % 4u], keep0[r % 4u], r < 4u);
-        let n = select(n1[r % 4u], n0[r % 4u], r < 4u);
         let pix = (at.m * p.height + y) * p.width + at.x;
-        if (n <= p.k) {
-            alpha[pix] = 1.0 - keep;
-            state[3u * pix] = keep;
-            state[3u * pix + 1u] = bitcast<f32>(NONE);
-            state[3u * pix + 2u] = bitcast<f32>(NONE);
-        } else {
+        let n = select(n1, n0, h == 0u);
+        if (any(n > vec4<u32>(p.k))) {
+            // Four rows of this column to soft_select, which redoes them all.
             spill[atomicAdd(&counts[p.batch * p.tiles_x * p.tiles_y], 1u)] = pix;
+            continue;
+        }
+        let keep = 1.0 / select(inv1, inv0, h == 0u);
+        for (var r = 0u; r < 4u && y + r < p.height; r++) {
+            let o = pix + r * p.width;
+            alpha[o] = 1.0 - keep[r];
+            state[3u * o] = keep[r];
+            state[3u * o + 1u] = bitcast<f32>(NONE);
+            state[3u * o + 2u] = bitcast<f32>(NONE);
         }
     }
 }
 
-// ---- soft_select: the k nearest of a spilled pixel's candidates ----
-// Candidates gather in a private buffer; when it fills, a quickselect keeps the k nearest and
-// gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
+// ---- soft_select: the k nearest candidates of four rows of a column (a spill entry) ----
+// Each row's candidates gather in its own buffer of BUF (depth key, face, d) entries in
+// `scratch` (per invocation; private arrays this large take LLVM minutes to compile on
+// lavapipe); when one fills, a quickselect keeps its k nearest and gathering goes on, so any
+// number of candidates fits (k ≤ 128 < BUF).
 const BUF: u32 = 256u;
-var<private> buf_z: array<u32, 256>;
-var<private> buf_f: array<u32, 256>;
-var<private> buf_d: array<f32, 256>;
+@group(0) @binding(8) var<storage, read_write> scratch: array<u32>;
 
 fn key_less(za: u32, fa: u32, zb: u32, fb: u32) -> bool {
     return za < zb || (za == zb && fa < fb);
 }
 
-fn swap_entries(i: i32, j: i32) {
-    let z = buf_z[i];
-    let f = buf_f[i];
-    let d = buf_d[i];
-    buf_z[i] = buf_z[j];
-    buf_f[i] = buf_f[j];
-    buf_d[i] = buf_d[j];
-    buf_z[j] = z;
-    buf_f[j] = f;
-    buf_d[j] = d;
+fn swap_entries(i: u32, j: u32) {
+    for (var c = 0u; c < 3u; c++) {
+        let v = scratch[3u * i + c];
+        scratch[3u * i + c] = scratch[3u * j + c];
+        scratch[3u * j + c] = v;
+    }
 }
 
-// Reorders entries 0..n so that the k smallest keys come first (Hoare's quickselect; keys are
-// distinct, one per face). Needs k ≤ n.
-fn select_k(n: u32, k: u32) {
-    var lo = 0i;
-    var hi = i32(n) - 1;
-    let kth = i32(k) - 1;
+// Reorders entries base..base + n so that the k smallest keys come first (Hoare's
+// quickselect; keys are distinct, one per face). Needs 1 ≤ k ≤ n.
+fn select_k(base: u32, n: u32, k: u32) {
+    var lo = i32(base);
+    var hi = i32(base + n) - 1;
+    let kth = i32(base + k) - 1;
     while (lo < hi) {
-        let mid = (lo + hi) / 2;
-        let pz = buf_z[mid];
-        let pf = buf_f[mid];
+        let mid = u32((lo + hi) / 2);
+        let pz = scratch[3u * mid];
+        let pf = scratch[3u * mid + 1u];
         var i = lo - 1;
         var j = hi + 1;
         loop {
             i++;
-            while (key_less(buf_z[i], buf_f[i], pz, pf)) { i++; }
+            while (key_less(scratch[3 * i], scratch[3 * i + 1], pz, pf)) { i++; }
             j--;
-            while (key_less(pz, pf, buf_z[j], buf_f[j])) { j--; }
+            while (key_less(pz, pf, scratch[3 * j], scratch[3 * j + 1])) { j--; }
             if (i >= j) { break; }
-            swap_entries(i, j);
+            swap_entries(u32(i), u32(j));
         }
         // Now lo..=j hold keys ≤ the pivot and j + 1..=hi keys ≥ it.
         if (kth <= j) { hi = j; } else { lo = j + 1; }
@@ -159,44 +163,60 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let m = pix / (p.width * p.height);
         let x = pix % p.width;
         let y = (pix / p.width) % p.height;
-        let q = p.scale * (vec2<f32>(f32(x), f32(y)) + 0.5);
+        let qx = vec4<f32>(p.scale * (f32(x) + 0.5));
+        let qy = p.scale * (vec4<f32>(f32(y)) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
         let s = span(m, (y / TILE) * p.tiles_x + x / TILE);
-        var n = 0u;
+        var n = vec4<u32>(0u);
+        let base = 4u * BUF * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF);
+        let rows = min(4u, p.height - y);
         for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
             let end = min(s.n, c0 + CHUNK);
             var i = c0;
             loop {
-                for (; i < end && n < BUF; i++) {
+                for (; i < end && all(n < vec4<u32>(BUF)); i++) {
                     let f = face_at(s, i);
-                    let c = candidate4(vec4<f32>(q.x), vec4<f32>(q.y), tri(m, f));
-                    if (c.ok.x) {
-                        buf_z[n] = zkey(c.z).x;
-                        buf_f[n] = f;
-                        buf_d[n] = c.d.x;
-                        n++;
+                    let c = candidate4(qx, qy, tri(m, f));
+                    let key = zkey(c.z);
+                    for (var r = 0u; r < 4u; r++) {
+                        if (c.ok[r]) {
+                            let e = 3u * (base[r] + n[r]);
+                            scratch[e] = key[r];
+                            scratch[e + 1u] = f;
+                            scratch[e + 2u] = bitcast<u32>(c.d[r]);
+                        }
                     }
+                    n += select(vec4<u32>(0u), vec4<u32>(1u), c.ok);
                 }
                 if (i >= end) { break; }
-                select_k(n, p.k);
-                n = p.k;
+                // `rows` is not a constant, so these loops are not unrolled into four inlined
+                // copies of select_k each.
+                for (var r = 0u; r < rows; r++) {
+                    if (n[r] == BUF) {
+                        select_k(base[r], BUF, p.k);
+                        n[r] = p.k;
+                    }
+                }
             }
         }
-        var keep = 1.0;
-        var kz = NONE;
-        var kf = NONE;
-        if (n > p.k) {
-            select_k(n, p.k);
-            n = p.k;
-            kz = buf_z[n - 1u];
-            kf = buf_f[n - 1u];
+        for (var r = 0u; r < rows; r++) {
+            var kz = NONE;
+            var kf = NONE;
+            if (n[r] > p.k) {
+                select_k(base[r], n[r], p.k);
+                n[r] = p.k;
+                kz = scratch[3u * (base[r] + p.k - 1u)];
+                kf = scratch[3u * (base[r] + p.k - 1u) + 1u];
+            }
+            var inv = 1.0;
+            for (var i = 0u; i < n[r]; i++) {
+                inv *= inv_keep(vec4<f32>(bitcast<f32>(scratch[3u * (base[r] + i) + 2u]))).x;
+            }
+            let o = pix + r * p.width;
+            alpha[o] = 1.0 - 1.0 / inv;
+            state[3u * o] = 1.0 / inv;
+            state[3u * o + 1u] = bitcast<f32>(kz);
+            state[3u * o + 2u] = bitcast<f32>(kf);
         }
-        for (var i = 0u; i < n; i++) {
-            keep *= keep_factor(vec4<f32>(buf_d[i])).x;
-        }
-        alpha[pix] = 1.0 - keep;
-        state[3u * pix] = keep;
-        state[3u * pix + 1u] = bitcast<f32>(kz);
-        state[3u * pix + 2u] = bitcast<f32>(kf);
     }
 }
 

@@ -120,10 +120,11 @@ fn candidate4(qx: vec4<f32>, qy: vec4<f32>, t: Tri) -> Cand4 {
     let u1 = max(s * t1, zero);
     let u2 = max(s * t2, zero);
     let usum = u0 + u1 + u2;
-    let z = (u0 * t.z.x + u1 * t.z.y + u2 * t.z.z) / usum;
+    let num = u0 * t.z.x + u1 * t.z.y + u2 * t.z.z;
+    // z ≥ 0 tested on the numerator (usum > 0), so callers that never read z skip the division.
     let ok = (inside | (d2 <= vec4<f32>(p.blur))) & (abs(den) >= vec4<f32>(1e-30))
-        & (usum > zero) & (z >= zero) & vec4<bool>(t.valid);
-    return Cand4(ok, inside, z, select(d2, -d2, inside), e0, e1, e2);
+        & (usum > zero) & (num >= zero) & vec4<bool>(t.valid);
+    return Cand4(ok, inside, num / usum, select(d2, -d2, inside), e0, e1, e2);
 }
 
 // The depth-order key of a candidate: its depth's bits (monotonic for z ≥ 0), ties broken by

@@ -42,6 +42,7 @@ fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
     var x = box.x;
     var y = box.y;
     let zero = vec4<f32>(0.0);
+    let inv_sigma = 1.0 / p.sigma;
     for (var c0 = 0u; c0 < n; c0 += CHUNK) {
         for (var i = c0; i < min(n, c0 + CHUNK); i++) {
             let xs = vec4<i32>(x) + vec4<i32>(0, 1, 2, 3);
@@ -59,9 +60,9 @@ fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             let key = zkey(c.z);
             let fv = vec4<u32>(f);
             let kept = c.ok & in_box & ((key < kz) | ((key == kz) & (fv < kf)) | (fv == kf));
-            let pk = 1.0 / (1.0 + exp(c.d / p.sigma));
+            let pk = 1.0 / (1.0 + exp(c.d * inv_sigma));
             // ∂L/∂(d²) = ±∂L/∂d (d = −d² inside).
-            let dd = select(zero, -g * keep * pk / p.sigma, kept);
+            let dd = select(zero, -g * keep * pk * inv_sigma, kept);
             let s = select(dd, -dd, c.inside);
             // The nearest edge, the first of ab, bc, ca at the minimum (as the twin picks it),
             // as (u, v) with 1/|uv|².

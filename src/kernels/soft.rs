@@ -24,7 +24,8 @@ pub const SOURCE: &str = concat!(
 );
 
 use Access::{Read as R, ReadWrite as W, Uniform as U};
-/// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill.
+/// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill,
+/// 8 soft_select's scratch.
 const FORWARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -35,8 +36,11 @@ const SELECT: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
     entry: "soft_select",
-    ..FORWARD
+    bindings: &[U, W, R, W, R, R, W, W, W],
 };
+/// Invocations of soft_select, and words of scratch each (four rows × 256 entries × 3).
+const SELECT_INVOCATIONS: usize = 512;
+const SELECT_SCRATCH: usize = 4 * 256 * 3;
 const HARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -133,14 +137,16 @@ pub fn soft_silhouette_batch(
         &values,
         tile_grid(plan, &bins, lanes)?,
     )?;
-    // Persistent invocations: enough to spread the spill list, few enough to start cheaply.
-    let groups = check_u32("spill workgroups", pixels.div_ceil(lanes).min(256))?;
+    // Persistent invocations: enough to spread the spill list, few enough for their scratch.
+    let scratch = plan.temp("soft.select_scratch", &[SELECT_INVOCATIONS, SELECT_SCRATCH])?;
+    let mut values = values.to_vec();
+    values.push(scratch);
     plan.dispatch(
         &SELECT,
         &[("LANES", lanes as f64)],
         &bins.params,
         &values,
-        [groups, 1, 1],
+        [check_u32("spill workgroups", SELECT_INVOCATIONS / lanes)?, 1, 1],
     )?;
     Ok(SoftForward {
         params: *s,
