@@ -135,9 +135,23 @@ fn select_k(base: u32, n: u32, k: u32) {
     var hi = i32(base + n) - 1;
     let kth = i32(base + k) - 1;
     while (lo < hi) {
+        // Pivot: the median of the first, middle and last keys.
         let mid = u32((lo + hi) / 2);
-        let pz = scratch[3u * mid];
-        let pf = scratch[3u * mid + 1u];
+        var az = scratch[3 * lo];
+        var af = scratch[3 * lo + 1];
+        var bz = scratch[3u * mid];
+        var bf = scratch[3u * mid + 1u];
+        let cz = scratch[3 * hi];
+        let cf = scratch[3 * hi + 1];
+        if (key_less(bz, bf, az, af)) {
+            let tz = az; az = bz; bz = tz;
+            let tf = af; af = bf; bf = tf;
+        }
+        // Now a ≤ b; the median is b unless c is below it.
+        let c_below_b = key_less(cz, cf, bz, bf);
+        let c_below_a = key_less(cz, cf, az, af);
+        let pz = select(bz, select(cz, az, c_below_a), c_below_b);
+        let pf = select(bf, select(cf, af, c_below_a), c_below_b);
         var i = lo - 1;
         var j = hi + 1;
         loop {

@@ -17,10 +17,12 @@
 @group(0) @binding(6) var<storage, read> verts: array<f32>;
 @group(0) @binding(7) var<storage, read> faces: array<u32>;
 
+// Grid folded as kernels::grid does: (x, y) workgroups of 64.
 @compute @workgroup_size(64)
-fn soft_bin_clear(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x <= p.batch * p.tiles_x * p.tiles_y) {
-        atomicStore(&counts[gid.x], 0u);
+fn soft_bin_clear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.y * nwg.x * 64u + gid.x;
+    if (i <= p.batch * p.tiles_x * p.tiles_y) {
+        atomicStore(&counts[i], 0u);
     }
 }
 

@@ -1,6 +1,7 @@
 // Backward of L = Σ_pixels g[pixel] · α[pixel] (g = ∂L/∂α) of the soft silhouette, without the
 // per-pixel record of all kept faces and without float atomics (after soft_common.wgsl).
 //
+// soft_grad_prep: per pixel g · Π (1 − p) / σ.
 // soft_face_grad: one invocation per (face, mesh) walks the pixels of its candidate box four at
 // a time, redoes the candidate test, keeps the face where the forward's state says it was among
 // the k nearest (depth key below the k-th, or the k-th itself), and sums ∂L/∂(its projected
@@ -14,6 +15,8 @@
 // The forward's [B, H, W, 3] = (Π (1 − p), depth key and face of the k-th nearest or NONE).
 @group(0) @binding(3) var<storage, read> state: array<f32>;
 @group(0) @binding(4) var<storage, read> g_alpha: array<f32>;
+// [B, H, W]: g · Π (1 − p) / σ, from soft_grad_prep (one load less per pixel and face).
+@group(0) @binding(9) var<storage, read> g_keep: array<f32>;
 @group(0) @binding(5) var<storage, read> verts: array<f32>;
 @group(0) @binding(6) var<storage, read> face_grad: array<f32>;
 // CSR: start[v] .. start[v + 1] index `corner_list` of (face · 3 + corner) entries.
@@ -22,6 +25,15 @@
 
 // llvmpipe ends any loop after 65535 iterations, so the pixel walk runs in chunks.
 const CHUNK: u32 = 16384u;
+
+// Grid folded as kernels::grid does: (x, y) workgroups of 64.
+@compute @workgroup_size(64)
+fn soft_grad_prep(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let pix = gid.y * nwg.x * 64u + gid.x;
+    if (pix < p.batch * p.width * p.height) {
+        out[pix] = g_alpha[pix] * state[3u * pix] / p.sigma;
+    }
+}
 
 @compute @workgroup_size(64)
 fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -48,12 +60,11 @@ fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             let xs = vec4<i32>(x) + vec4<i32>(0, 1, 2, 3);
             let in_box = xs <= vec4<i32>(box.z);
             let pix = (m * p.height + u32(y)) * p.width + vec4<u32>(min(xs, vec4<i32>(box.z)));
-            let keep = vec4<f32>(state[3u * pix.x], state[3u * pix.y], state[3u * pix.z], state[3u * pix.w]);
+            let gk = vec4<f32>(g_keep[pix.x], g_keep[pix.y], g_keep[pix.z], g_keep[pix.w]);
             let kz = bitcast<vec4<u32>>(vec4<f32>(state[3u * pix.x + 1u], state[3u * pix.y + 1u],
                                                   state[3u * pix.z + 1u], state[3u * pix.w + 1u]));
             let kf = bitcast<vec4<u32>>(vec4<f32>(state[3u * pix.x + 2u], state[3u * pix.y + 2u],
                                                   state[3u * pix.z + 2u], state[3u * pix.w + 2u]));
-            let g = vec4<f32>(g_alpha[pix.x], g_alpha[pix.y], g_alpha[pix.z], g_alpha[pix.w]);
             let qx = p.scale * (vec4<f32>(xs) + 0.5);
             let qy = vec4<f32>(p.scale * (f32(y) + 0.5));
             let c = candidate4(qx, qy, t);
@@ -62,7 +73,7 @@ fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             let kept = c.ok & in_box & ((key < kz) | ((key == kz) & (fv < kf)) | (fv == kf));
             let pk = 1.0 / (1.0 + exp(c.d * inv_sigma));
             // ∂L/∂(d²) = ±∂L/∂d (d = −d² inside).
-            let dd = select(zero, -g * keep * pk * inv_sigma, kept);
+            let dd = select(zero, -gk * pk, kept);
             let s = select(dd, -dd, c.inside);
             // The nearest edge, the first of ab, bc, ca at the minimum (as the twin picks it),
             // as (u, v) with 1/|uv|².
