@@ -92,7 +92,11 @@ fn main() -> hopgpu::Result<()> {
             .map(|f| [f[0] + base, f[2] + base, f[1] + base]),
     );
     let iters = if quick { 3 } else { 10 };
-    for (w, h, batch, focal) in [(456usize, 256usize, 1usize, 1.2f32), (854, 480, 1, 1.2), (128, 128, 8, 2.0)] {
+    for (w, h, batch, focal) in [
+        (456usize, 256usize, 1usize, 1.2f32),
+        (854, 480, 1, 1.2),
+        (128, 128, 8, 2.0),
+    ] {
         let s = hopgpu::render::soft::SoftSettings {
             width: w,
             height: h,
@@ -110,7 +114,11 @@ fn main() -> hopgpu::Result<()> {
                 let (sn, cs) = (0.02 * i as f32).sin_cos();
                 verts.chunks_exact(3).flat_map(move |p| {
                     let (x, y) = (p[0] - 0.05, p[1]);
-                    [cs * x - sn * y + 0.05 + 1e-3 * i as f32, sn * x + cs * y, p[2]]
+                    [
+                        cs * x - sn * y + 0.05 + 1e-3 * i as f32,
+                        sn * x + cs * y,
+                        p[2],
+                    ]
                 })
             })
             .collect();
@@ -125,7 +133,10 @@ fn main() -> hopgpu::Result<()> {
             println!("soft_silhouette_{what}_{name} {:.1} ms", t);
         }
     }
-    eprintln!("(soft: {} faces, 100 per pixel, one submit per run, p50)", faces.len());
+    eprintln!(
+        "(soft: {} faces, 100 per pixel, one submit per run, p50)",
+        faces.len()
+    );
     Ok(())
 }
 

@@ -9,12 +9,18 @@ fn soup(n: usize, seed: u64) -> (Vec<f32>, Vec<[u32; 3]>) {
     let mut rng = Rng::new(seed);
     let mut v = Vec::new();
     for _ in 0..n {
-        let (x, y, z) = (rng.uniform() * 0.5, rng.uniform() * 0.4, 0.6 + 0.2 * rng.uniform());
+        let (x, y, z) = (
+            rng.uniform() * 0.5,
+            rng.uniform() * 0.4,
+            0.6 + 0.2 * rng.uniform(),
+        );
         for _ in 0..3 {
             v.extend([x + 0.03 * rng.uniform(), y + 0.03 * rng.uniform(), z]);
         }
     }
-    let f = (0..n as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+    let f = (0..n as u32)
+        .map(|i| [3 * i, 3 * i + 1, 3 * i + 2])
+        .collect();
     (v, f)
 }
 

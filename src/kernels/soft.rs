@@ -146,7 +146,11 @@ pub fn soft_silhouette_batch(
         &[("LANES", lanes as f64)],
         &bins.params,
         &values,
-        [check_u32("spill workgroups", SELECT_INVOCATIONS / lanes)?, 1, 1],
+        [
+            check_u32("spill workgroups", SELECT_INVOCATIONS / lanes)?,
+            1,
+            1,
+        ],
     )?;
     Ok(SoftForward {
         params: *s,
