@@ -47,29 +47,29 @@ fn inv_keep(d: vec4<f32>) -> vec4<f32> {
     return 1.0 + exp(d * (-1.0 / p.sigma));
 }
 
-// Where an invocation works: mesh, tile, its pixel column x, the tile's first row, the tile.
-struct Column { m: u32, t: u32, x: u32, y0: u32, live: bool }
+// Where an invocation works: mesh, tile, its pixel column x, the tile's first row, whether it
+// writes (invocations past the last tile or the image's right edge work on a copy and do
+// not), and its eight pixel centres (NDC-scaled) as x and two vec4 of rows.
+struct Column { m: u32, t: u32, x: u32, y0: u32, live: bool, qx: vec4<f32>, qy0: vec4<f32>, qy1: vec4<f32> }
+
+// Centres of rows y .. y + 3 (NDC-scaled).
+fn rows4(y: u32) -> vec4<f32> {
+    return p.scale * (vec4<f32>(f32(y)) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
+}
 
 fn column(wg: vec3<u32>, l: u32) -> Column {
     let nt = p.tiles_x * p.tiles_y;
     let t = wg.x * (LANES / 8u) + l / 8u;
-    // Invocations past the last tile work on a copy of it and write nothing.
     let tt = min(t, nt - 1u);
     let x = (tt % p.tiles_x) * TILE + l % 8u;
-    return Column(wg.z, tt, x, (tt / p.tiles_x) * TILE, t < nt && x < p.width);
-}
-
-fn rows(y0: u32, half: u32) -> vec4<f32> {
-    let y = f32(y0 + 4u * half);
-    return p.scale * (vec4<f32>(y) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
+    let y0 = (tt / p.tiles_x) * TILE;
+    return Column(wg.z, tt, x, y0, t < nt && x < p.width, vec4<f32>(p.scale * (f32(x) + 0.5)),
+                  rows4(y0), rows4(y0 + 4u));
 }
 
 @compute @workgroup_size(LANES)
 fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l: u32) {
     let at = column(wg, l);
-    let qx = vec4<f32>(p.scale * (f32(at.x) + 0.5));
-    let qy0 = rows(at.y0, 0u);
-    let qy1 = rows(at.y0, 1u);
     let s = span(at.m, at.t);
     var inv0 = vec4<f32>(1.0);
     var inv1 = vec4<f32>(1.0);
@@ -78,8 +78,8 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
     for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
         for (var i = c0; i < min(s.n, c0 + CHUNK); i++) {
             let t = tri(at.m, face_at(s, i));
-            let a = candidate4(qx, qy0, t);
-            let b = candidate4(qx, qy1, t);
+            let a = candidate4(at.qx, at.qy0, t);
+            let b = candidate4(at.qx, at.qy1, t);
             inv0 *= select(vec4<f32>(1.0), inv_keep(a.d), a.ok);
             inv1 *= select(vec4<f32>(1.0), inv_keep(b.d), b.ok);
             n0 += select(vec4<u32>(0u), vec4<u32>(1u), a.ok);
@@ -178,7 +178,7 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let x = pix % p.width;
         let y = (pix / p.width) % p.height;
         let qx = vec4<f32>(p.scale * (f32(x) + 0.5));
-        let qy = p.scale * (vec4<f32>(f32(y)) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
+        let qy = rows4(y);
         let s = span(m, (y / TILE) * p.tiles_x + x / TILE);
         var n = vec4<u32>(0u);
         let base = 4u * BUF * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF);
@@ -255,9 +255,6 @@ fn hard4(qx: vec4<f32>, qy: vec4<f32>, t: Tri, f: u32, best: Hit4) -> Hit4 {
 @compute @workgroup_size(LANES)
 fn hard_mask(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l: u32) {
     let at = column(wg, l);
-    let qx = vec4<f32>(p.scale * (f32(at.x) + 0.5));
-    let qy0 = rows(at.y0, 0u);
-    let qy1 = rows(at.y0, 1u);
     let s = span(at.m, at.t);
     var h0 = Hit4(vec4<f32>(3.402823e38), vec4<u32>(NONE));
     var h1 = h0;
@@ -265,8 +262,8 @@ fn hard_mask(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_ind
         for (var i = c0; i < min(s.n, c0 + CHUNK); i++) {
             let f = face_at(s, i);
             let t = tri(at.m, f);
-            h0 = hard4(qx, qy0, t, f, h0);
-            h1 = hard4(qx, qy1, t, f, h1);
+            h0 = hard4(at.qx, at.qy0, t, f, h0);
+            h1 = hard4(at.qx, at.qy1, t, f, h1);
         }
     }
     if (!at.live) { return; }
