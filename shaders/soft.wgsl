@@ -111,60 +111,71 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
 // ---- soft_select: the k nearest candidates of four rows of a column (a spill entry) ----
 // Each row's candidates gather in its own buffer of BUF (depth key, face, d) entries in
 // `scratch` (per invocation; private arrays this large take LLVM minutes to compile on
-// lavapipe); when one fills, a quickselect keeps its k nearest and gathering goes on, so any
-// number of candidates fits (k ≤ 128 < BUF).
+// lavapipe). The k-th nearest key is found by three-way partitions of the keys, out of place
+// between two key buffers, each pass one loop with no divergent inner loops (Hoare's
+// quickselect spent most of its time there). When a buffer fills, it is cut to its k nearest
+// and gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
 const BUF: u32 = 256u;
+// Words of scratch per invocation: four rows of BUF entries of 3 words, two key buffers.
+const SCRATCH: u32 = 4u * BUF * 3u + 2u * BUF * 2u;
 @group(0) @binding(8) var<storage, read_write> scratch: array<u32>;
 
-fn key_less(za: u32, fa: u32, zb: u32, fb: u32) -> bool {
-    return za < zb || (za == zb && fa < fb);
+fn key_less(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.x < b.x || (a.x == b.x && a.y < b.y);
 }
 
-fn swap_entries(i: u32, j: u32) {
-    for (var c = 0u; c < 3u; c++) {
-        let v = scratch[3u * i + c];
-        scratch[3u * i + c] = scratch[3u * j + c];
-        scratch[3u * j + c] = v;
-    }
+fn key_at(e: u32) -> vec2<u32> {
+    return vec2<u32>(scratch[e], scratch[e + 1u]);
 }
 
-// Reorders entries base..base + n so that the k smallest keys come first (Hoare's
-// quickselect; keys are distinct, one per face). Needs 1 ≤ k ≤ n.
-fn select_k(base: u32, n: u32, k: u32) {
-    var lo = i32(base);
-    var hi = i32(base + n) - 1;
-    let kth = i32(base + k) - 1;
-    while (lo < hi) {
+// The key of rank `rank` (from 0) among the entries at word `entries` (n of them, distinct
+// keys), with the key buffers at word `keys`.
+fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
+    var src = entries;
+    var stride = 3u;
+    var len = n;
+    var r = rank;
+    var dst = keys;
+    var kth = vec2<u32>(NONE);
+    loop {
         // Pivot: the median of the first, middle and last keys.
-        let mid = u32((lo + hi) / 2);
-        var az = scratch[3 * lo];
-        var af = scratch[3 * lo + 1];
-        var bz = scratch[3u * mid];
-        var bf = scratch[3u * mid + 1u];
-        let cz = scratch[3 * hi];
-        let cf = scratch[3 * hi + 1];
-        if (key_less(bz, bf, az, af)) {
-            let tz = az; az = bz; bz = tz;
-            let tf = af; af = bf; bf = tf;
+        let a = key_at(src);
+        let b = key_at(src + stride * (len / 2u));
+        let c = key_at(src + stride * (len - 1u));
+        let lo = select(a, b, key_less(b, a));
+        let hi = select(b, a, key_less(b, a));
+        let piv = select(hi, select(c, lo, key_less(c, lo)), key_less(c, hi));
+        // Keys below the pivot to the front of dst, above it to the back.
+        var below = 0u;
+        var above = 0u;
+        for (var i = 0u; i < len; i++) {
+            let k = key_at(src + stride * i);
+            let less = key_less(k, piv);
+            let more = key_less(piv, k);
+            let d = dst + 2u * select(len - 1u - above, below, less);
+            if (less || more) {
+                scratch[d] = k.x;
+                scratch[d + 1u] = k.y;
+            }
+            below += u32(less);
+            above += u32(more);
         }
-        // Now a ≤ b; the median is b unless c is below it.
-        let c_below_b = key_less(cz, cf, bz, bf);
-        let c_below_a = key_less(cz, cf, az, af);
-        let pz = select(bz, select(cz, az, c_below_a), c_below_b);
-        let pf = select(bf, select(cf, af, c_below_a), c_below_b);
-        var i = lo - 1;
-        var j = hi + 1;
-        loop {
-            i++;
-            while (key_less(scratch[3 * i], scratch[3 * i + 1], pz, pf)) { i++; }
-            j--;
-            while (key_less(pz, pf, scratch[3 * j], scratch[3 * j + 1])) { j--; }
-            if (i >= j) { break; }
-            swap_entries(u32(i), u32(j));
+        if (r == below) {
+            kth = piv;
+            break;
         }
-        // Now lo..=j hold keys ≤ the pivot and j + 1..=hi keys ≥ it.
-        if (kth <= j) { hi = j; } else { lo = j + 1; }
+        if (r < below) {
+            len = below;
+            src = dst;
+        } else {
+            r -= below + 1u;
+            src = dst + 2u * (len - above);
+            len = above;
+        }
+        stride = 2u;
+        dst = select(keys, keys + 2u * BUF, dst == keys);
     }
+    return kth;
 }
 
 // Persistent invocations walk the spill list (its length is only known on the GPU).
@@ -172,6 +183,8 @@ fn select_k(base: u32, n: u32, k: u32) {
 fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let nt = p.tiles_x * p.tiles_y;
     let spilled = atomicLoad(&counts[p.batch * nt]);
+    let base = SCRATCH * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF) * 3u;
+    let keys = SCRATCH * gid.x + 4u * BUF * 3u;
     for (var j = gid.x; j < spilled; j += nwg.x * LANES) {
         let pix = spill[j];
         let m = pix / (p.width * p.height);
@@ -181,7 +194,6 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let qy = rows4(y);
         let s = span(m, (y / TILE) * p.tiles_x + x / TILE);
         var n = vec4<u32>(0u);
-        let base = 4u * BUF * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF);
         let rows = min(4u, p.height - y);
         for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
             let end = min(s.n, c0 + CHUNK);
@@ -193,7 +205,7 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                     let key = zkey(c.z);
                     for (var r = 0u; r < 4u; r++) {
                         if (c.ok[r]) {
-                            let e = 3u * (base[r] + n[r]);
+                            let e = base[r] + 3u * n[r];
                             scratch[e] = key[r];
                             scratch[e + 1u] = f;
                             scratch[e + 2u] = bitcast<u32>(c.d[r]);
@@ -202,34 +214,45 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                     n += select(vec4<u32>(0u), vec4<u32>(1u), c.ok);
                 }
                 if (i >= end) { break; }
-                // `rows` is not a constant, so these loops are not unrolled into four inlined
-                // copies of select_k each.
+                // A full buffer keeps its k nearest, in place. (`rows` is not a constant, so
+                // that this loop is not unrolled into four inlined copies of kth_key.)
                 for (var r = 0u; r < rows; r++) {
                     if (n[r] == BUF) {
-                        select_k(base[r], BUF, p.k);
+                        let kth = kth_key(base[r], BUF, p.k - 1u, keys);
+                        var kept = 0u;
+                        for (var e = 0u; e < BUF; e++) {
+                            let at = base[r] + 3u * e;
+                            let k = key_at(at);
+                            let d = scratch[at + 2u];
+                            if (!key_less(kth, k)) {
+                                scratch[base[r] + 3u * kept] = k.x;
+                                scratch[base[r] + 3u * kept + 1u] = k.y;
+                                scratch[base[r] + 3u * kept + 2u] = d;
+                                kept++;
+                            }
+                        }
                         n[r] = p.k;
                     }
                 }
             }
         }
         for (var r = 0u; r < rows; r++) {
-            var kz = NONE;
-            var kf = NONE;
+            var kth = vec2<u32>(NONE);
             if (n[r] > p.k) {
-                select_k(base[r], n[r], p.k);
-                n[r] = p.k;
-                kz = scratch[3u * (base[r] + p.k - 1u)];
-                kf = scratch[3u * (base[r] + p.k - 1u) + 1u];
+                kth = kth_key(base[r], n[r], p.k - 1u, keys);
             }
+            // Π (1 − p) over the keys up to the k-th.
             var inv = 1.0;
-            for (var i = 0u; i < n[r]; i++) {
-                inv *= inv_keep(vec4<f32>(bitcast<f32>(scratch[3u * (base[r] + i) + 2u]))).x;
+            for (var e = 0u; e < n[r]; e++) {
+                let at = base[r] + 3u * e;
+                let d = bitcast<f32>(scratch[at + 2u]);
+                inv *= select(1.0, inv_keep(vec4<f32>(d)).x, !key_less(kth, key_at(at)));
             }
             let o = pix + r * p.width;
             alpha[o] = 1.0 - 1.0 / inv;
             state[3u * o] = 1.0 / inv;
-            state[3u * o + 1u] = bitcast<f32>(kz);
-            state[3u * o + 2u] = bitcast<f32>(kf);
+            state[3u * o + 1u] = bitcast<f32>(kth.x);
+            state[3u * o + 2u] = bitcast<f32>(kth.y);
         }
     }
 }

@@ -38,9 +38,10 @@ const SELECT: KernelSpec = KernelSpec {
     entry: "soft_select",
     bindings: &[U, W, R, W, R, R, W, W, W],
 };
-/// Invocations of soft_select, and words of scratch each (four rows × 256 entries × 3).
+/// Invocations of soft_select, and words of scratch each (`SCRATCH` in soft.wgsl: four rows
+/// of 256 entries × 3 words, two key buffers of 256 × 2).
 const SELECT_INVOCATIONS: usize = 512;
-const SELECT_SCRATCH: usize = 4 * 256 * 3;
+const SELECT_SCRATCH: usize = 4 * 256 * 3 + 2 * 256 * 2;
 const HARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
