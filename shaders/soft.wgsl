@@ -8,14 +8,15 @@
 // exactly the k nearest by (depth, face index) as PyTorch3D's sort does (spill entries are
 // four rows of a column, so that soft_select too tests each loaded face on four pixels).
 //
-// Per pixel it writes α = 1 − Π (1 − p_k) and, for the backward, state [B, H, W, 3] = (Π (1 − p_k),
-// depth key and face of the k-th nearest candidate — NONE, NONE when all are kept).
+// Per pixel it writes α = 1 − Π (1 − p_k) and, for the backward, state [B, H, W, 4] = (Π (1 − p_k),
+// depth key and face of the k-th nearest candidate — NONE, NONE when all are kept —, 0; the
+// backward fills the last word).
 
 @group(0) @binding(1) var<storage, read_write> alpha: array<f32>;
 @group(0) @binding(3) var<storage, read_write> counts: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read> offsets: array<u32>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>;
-@group(0) @binding(6) var<storage, read_write> state: array<f32>;
+@group(0) @binding(6) var<storage, read_write> state: array<vec4<f32>>;
 // Top pixels (m · H · W + y · W + x, y a multiple of 4) of the four-row column pieces holding
 // a pixel with more than k candidates, counted in counts[B · T].
 @group(0) @binding(7) var<storage, read_write> spill: array<u32>;
@@ -101,9 +102,7 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
         for (var r = 0u; r < 4u && y + r < p.height; r++) {
             let o = pix + r * p.width;
             alpha[o] = 1.0 - keep[r];
-            state[3u * o] = keep[r];
-            state[3u * o + 1u] = bitcast<f32>(NONE);
-            state[3u * o + 2u] = bitcast<f32>(NONE);
+            state[o] = vec4<f32>(keep[r], bitcast<f32>(NONE), bitcast<f32>(NONE), 0.0);
         }
     }
 }
@@ -250,9 +249,7 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
             }
             let o = pix + r * p.width;
             alpha[o] = 1.0 - 1.0 / inv;
-            state[3u * o] = 1.0 / inv;
-            state[3u * o + 1u] = bitcast<f32>(kth.x);
-            state[3u * o + 2u] = bitcast<f32>(kth.y);
+            state[o] = vec4<f32>(1.0 / inv, bitcast<vec2<f32>>(kth), 0.0);
         }
     }
 }

@@ -105,9 +105,9 @@ fn soft_bin_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
     let f = gid.x;
     let m = gid.z;
     if (f >= p.faces) { return; }
-    let o = (m * p.faces + f) * REC;
-    let cols = bitcast<u32>(recs[o + 9u]);
-    let rows = bitcast<u32>(recs[o + 10u]);
+    let r2 = recs[(m * p.faces + f) * (REC / 4u) + 2u];
+    let cols = bitcast<u32>(r2.y);
+    let rows = bitcast<u32>(r2.z);
     let base = m * p.tiles_x * p.tiles_y;
     for (var ty = rows & 0xffffu; ty <= rows >> 16u; ty++) {
         for (var tx = cols & 0xffffu; tx <= cols >> 16u; tx++) {

@@ -19,7 +19,8 @@ struct Params {
 // the corners' camera depths (metres), then the face's tile range as u32 bits, columns
 // tx0 | tx1 << 16 and rows ty0 | ty1 << 16 (empty: first > last), and a spare word. Written
 // by soft_bin_count; stored so that every pass agrees on the range to the bit.
-@group(0) @binding(2) var<storage, read> recs: array<f32>;
+// Read as vec4 (three per face): lavapipe loads a vec4 for about half of what four scalars cost.
+@group(0) @binding(2) var<storage, read> recs: array<vec4<f32>>;
 
 const REC: u32 = 12u;
 const TILE: u32 = 8u;
@@ -52,10 +53,11 @@ fn make_tri(a: vec2<f32>, b: vec2<f32>, c: vec2<f32>, z: vec3<f32>) -> Tri {
 
 // Face `f` of mesh `m` from the records.
 fn tri(m: u32, f: u32) -> Tri {
-    let o = (m * p.faces + f) * REC;
-    return make_tri(vec2<f32>(recs[o], recs[o + 1u]), vec2<f32>(recs[o + 2u], recs[o + 3u]),
-                    vec2<f32>(recs[o + 4u], recs[o + 5u]),
-                    vec3<f32>(recs[o + 6u], recs[o + 7u], recs[o + 8u]));
+    let o = (m * p.faces + f) * (REC / 4u);
+    let r0 = recs[o];
+    let r1 = recs[o + 1u];
+    let z2 = recs[o + 2u].x;
+    return make_tri(r0.xy, r0.zw, r1.xy, vec3<f32>(r1.zw, z2));
 }
 
 // Camera point (metres) → (NDC-scaled pixel x, y, depth z).

@@ -1,7 +1,7 @@
 // Backward of L = Σ_pixels g[pixel] · α[pixel] (g = ∂L/∂α) of the soft silhouette, without the
 // per-pixel record of all kept faces and without float atomics (after soft_common.wgsl).
 //
-// soft_grad_prep: per pixel g · Π (1 − p) / σ.
+// soft_grad_prep: per pixel g · Π (1 − p) / σ into the state's last word.
 // soft_face_grad: one invocation per (face, mesh) walks the pixels of its candidate box four at
 // a time, redoes the candidate test, keeps the face where the forward's state says it was among
 // the k nearest (depth key below the k-th, or the k-th itself), and sums ∂L/∂(its projected
@@ -12,11 +12,13 @@
 // the projection's Jacobian → ∂L/∂v [B, V, 3].
 
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
-// The forward's [B, H, W, 3] = (Π (1 − p), depth key and face of the k-th nearest or NONE).
-@group(0) @binding(3) var<storage, read> state: array<f32>;
+// The forward's state [B, H, W, 4] = (Π (1 − p), depth key and face of the k-th nearest or
+// NONE, g · Π (1 − p) / σ — the last word written by soft_grad_prep).
+@group(0) @binding(3) var<storage, read_write> state: array<f32>;
 @group(0) @binding(4) var<storage, read> g_alpha: array<f32>;
-// [B, H, W]: g · Π (1 − p) / σ, from soft_grad_prep (one load less per pixel and face).
-@group(0) @binding(9) var<storage, read> g_keep: array<f32>;
+// The same state as vec4: one load per pixel and face (lavapipe loads a vec4 for about half
+// of what four scalars cost).
+@group(0) @binding(9) var<storage, read> pixel: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> verts: array<f32>;
 @group(0) @binding(6) var<storage, read> face_grad: array<f32>;
 // CSR: start[v] .. start[v + 1] index `corner_list` of (face · 3 + corner) entries.
@@ -31,7 +33,7 @@ const CHUNK: u32 = 16384u;
 fn soft_grad_prep(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let pix = gid.y * nwg.x * 64u + gid.x;
     if (pix < p.batch * p.width * p.height) {
-        out[pix] = g_alpha[pix] * state[3u * pix] / p.sigma;
+        state[4u * pix + 3u] = g_alpha[pix] * state[4u * pix] / p.sigma;
     }
 }
 
@@ -60,11 +62,13 @@ fn soft_face_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             let xs = vec4<i32>(x) + vec4<i32>(0, 1, 2, 3);
             let in_box = xs <= vec4<i32>(box.z);
             let pix = (m * p.height + u32(y)) * p.width + vec4<u32>(min(xs, vec4<i32>(box.z)));
-            let gk = vec4<f32>(g_keep[pix.x], g_keep[pix.y], g_keep[pix.z], g_keep[pix.w]);
-            let kz = bitcast<vec4<u32>>(vec4<f32>(state[3u * pix.x + 1u], state[3u * pix.y + 1u],
-                                                  state[3u * pix.z + 1u], state[3u * pix.w + 1u]));
-            let kf = bitcast<vec4<u32>>(vec4<f32>(state[3u * pix.x + 2u], state[3u * pix.y + 2u],
-                                                  state[3u * pix.z + 2u], state[3u * pix.w + 2u]));
+            let s0 = pixel[pix.x];
+            let s1 = pixel[pix.y];
+            let s2 = pixel[pix.z];
+            let s3 = pixel[pix.w];
+            let gk = vec4<f32>(s0.w, s1.w, s2.w, s3.w);
+            let kz = bitcast<vec4<u32>>(vec4<f32>(s0.y, s1.y, s2.y, s3.y));
+            let kf = bitcast<vec4<u32>>(vec4<f32>(s0.z, s1.z, s2.z, s3.z));
             let qx = p.scale * (vec4<f32>(xs) + 0.5);
             let qy = vec4<f32>(p.scale * (f32(y) + 0.5));
             let c = candidate4(qx, qy, t);

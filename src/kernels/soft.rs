@@ -81,8 +81,9 @@ pub struct SoftForward {
     pub faces: Value,
     /// [B, F, 12]: the face records of the forward's binning (`soft_bin::Bins::records`).
     pub records: Value,
-    /// [B, H, W, 3]: Π (1 − p) over the kept candidates, then the depth key and face index of
-    /// the k-th nearest candidate as u32 bits (`u32::MAX` twice where every candidate is kept).
+    /// [B, H, W, 4]: Π (1 − p) over the kept candidates, then the depth key and face index of
+    /// the k-th nearest candidate as u32 bits (`u32::MAX` twice where every candidate is kept),
+    /// and a word the backward fills with g·Π(1 − p)/σ.
     pub state: Value,
 }
 
@@ -119,7 +120,7 @@ pub fn soft_silhouette_batch(
     let pixels = batch * s.width * s.height;
     check_numel(plan, alpha, "silhouette", pixels)?;
     check_f32(plan, alpha, "silhouette")?;
-    let state = plan.temp("soft.state", &[batch, s.height, s.width, 3])?;
+    let state = plan.temp("soft.state", &[batch, s.height, s.width, 4])?;
     let spill = plan.temp("soft.spill", &[pixels])?;
     let lanes = lanes(plan);
     let values = [

@@ -20,13 +20,13 @@ const PREP: KernelSpec = KernelSpec {
     family: "soft_grad",
     source: SOURCE,
     entry: "soft_grad_prep",
-    bindings: &[U, W, X, R, R],
+    bindings: &[U, X, X, W, R],
 };
 const FACE_GRAD: KernelSpec = KernelSpec {
     family: "soft_grad",
     source: SOURCE,
     entry: "soft_face_grad",
-    bindings: &[U, W, R, R, X, X, X, X, X, R],
+    bindings: &[U, W, R, X, X, X, X, X, X, R],
 };
 const VERTEX_GRAD: KernelSpec = KernelSpec {
     family: "soft_grad",
@@ -56,7 +56,8 @@ pub fn soft_backward(
 
 /// ∂L/∂vertices [B, V, 3] for L = Σ `g_alpha` · α (`g_alpha` [B, H, W]) of the forward `fwd`
 /// (its vertices, faces and settings), with the CSR from [`super::soft::vertex_corners`]
-/// (shared by the batch). Intermediates: g·Π(1 − p)/σ [B, H, W] and face gradients [B, F, 6].
+/// (shared by the batch). Writes g·Π(1 − p)/σ into the last word of the forward's state;
+/// intermediate: face gradients [B, F, 6].
 pub fn soft_backward_batch(
     plan: &mut PlanBuilder,
     fwd: &SoftForward,
@@ -74,15 +75,14 @@ pub fn soft_backward_batch(
     check_numel(plan, grad, "∂L/∂vertices", batch * nv * 3)?;
     let p = params(s, batch, nf, nv, tiles(s), 0)?;
     let b = check_u32("batch", batch)?;
-    let g_keep = plan.temp("soft.g_keep", &[batch, s.height, s.width])?;
     let pixels = super::grid(plan, batch * s.width * s.height, 64)?;
-    plan.dispatch(&PREP, &[], &p, &[g_keep, fwd.state, g_alpha], pixels)?;
+    plan.dispatch(&PREP, &[], &p, &[fwd.state, g_alpha], pixels)?;
     let face_grad = plan.temp("soft.face_grad", &[batch, nf, 6])?;
     plan.dispatch(
         &FACE_GRAD,
         &[],
         &p,
-        &[face_grad, fwd.records, fwd.state, g_keep],
+        &[face_grad, fwd.records, fwd.state],
         [check_u32("face workgroups", nf.div_ceil(64))?, 1, b],
     )?;
     plan.dispatch(
