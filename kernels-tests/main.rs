@@ -34,6 +34,7 @@ mod sdf;
 mod sdf_grid;
 mod shaders;
 mod soft;
+mod soft_bin;
 mod softmax;
 mod subdivide;
 mod wilor;

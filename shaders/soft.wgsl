@@ -5,17 +5,20 @@
 // vec4 (so each face is loaded once for eight pixels). Per pixel it counts the candidates and
 // multiplies Π (1 − p_k), p_k = sigmoid(−d_k / σ), over all of them; order does not matter while
 // there are at most k. A pixel with more goes to the spill list for soft_select, which keeps
-// exactly the k nearest by (depth, face index) as PyTorch3D's sort does.
+// exactly the k nearest by (depth, face index) as PyTorch3D's sort does (spill entries are
+// four rows of a column, so that soft_select too tests each loaded face on four pixels).
 //
-// Per pixel it writes α = 1 − Π (1 − p_k) and, for the backward, state [B, H, W, 3] = (Π (1 − p_k),
-// depth key and face of the k-th nearest candidate — NONE, NONE when all are kept).
+// Per pixel it writes α = 1 − Π (1 − p_k) and, for the backward, state [B, H, W, 4] = (Π (1 − p_k),
+// depth key and face of the k-th nearest candidate — NONE, NONE when all are kept —, 0; the
+// backward fills the last word).
 
 @group(0) @binding(1) var<storage, read_write> alpha: array<f32>;
 @group(0) @binding(3) var<storage, read_write> counts: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read> offsets: array<u32>;
 @group(0) @binding(5) var<storage, read> lists: array<u32>;
-@group(0) @binding(6) var<storage, read_write> state: array<f32>;
-// Pixels (m · H · W + y · W + x) with more than k candidates, counted in counts[B · T].
+@group(0) @binding(6) var<storage, read_write> state: array<vec4<f32>>;
+// Top pixels (m · H · W + y · W + x, y a multiple of 4) of the four-row column pieces holding
+// a pixel with more than k candidates, counted in counts[B · T].
 @group(0) @binding(7) var<storage, read_write> spill: array<u32>;
 
 // Invocations per workgroup: LANES / 8 tiles (8 on CPU adapters, where a workgroup is one
@@ -38,115 +41,140 @@ fn face_at(s: Span, i: u32) -> u32 {
     return select(lists[s.start + i], i, s.all);
 }
 
-// 1 − p = sigmoid(d / σ); exp overflowing to +inf gives 0, never NaN.
-fn keep_factor(d: vec4<f32>) -> vec4<f32> {
-    return 1.0 / (1.0 + exp(-d / p.sigma));
+// 1 + exp(−d / σ) = 1 / (1 − p): the forward multiplies these and takes one reciprocal per
+// pixel, Π (1 − p) = 1 / Π (1 + exp(−d / σ)) (a product overflowing to +inf gives 0, as it
+// should: Π (1 − p) is then below f32's range).
+fn inv_keep(d: vec4<f32>) -> vec4<f32> {
+    return 1.0 + exp(d * (-1.0 / p.sigma));
 }
 
-// Where an invocation works: mesh, tile, its pixel column x, the tile's first row, the tile.
-struct Column { m: u32, t: u32, x: u32, y0: u32, live: bool }
+// Where an invocation works: mesh, tile, its pixel column x, the tile's first row, whether it
+// writes (invocations past the last tile or the image's right edge work on a copy and do
+// not), and its eight pixel centres (NDC-scaled) as x and two vec4 of rows.
+struct Column { m: u32, t: u32, x: u32, y0: u32, live: bool, qx: vec4<f32>, qy0: vec4<f32>, qy1: vec4<f32> }
+
+// Centres of rows y .. y + 3 (NDC-scaled).
+fn rows4(y: u32) -> vec4<f32> {
+    return p.scale * (vec4<f32>(f32(y)) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
+}
 
 fn column(wg: vec3<u32>, l: u32) -> Column {
     let nt = p.tiles_x * p.tiles_y;
     let t = wg.x * (LANES / 8u) + l / 8u;
-    // Invocations past the last tile work on a copy of it and write nothing.
     let tt = min(t, nt - 1u);
     let x = (tt % p.tiles_x) * TILE + l % 8u;
-    return Column(wg.z, tt, x, (tt / p.tiles_x) * TILE, t < nt && x < p.width);
-}
-
-fn rows(y0: u32, half: u32) -> vec4<f32> {
-    let y = f32(y0 + 4u * half);
-    return p.scale * (vec4<f32>(y) + vec4<f32>(0.5, 1.5, 2.5, 3.5));
+    let y0 = (tt / p.tiles_x) * TILE;
+    return Column(wg.z, tt, x, y0, t < nt && x < p.width, vec4<f32>(p.scale * (f32(x) + 0.5)),
+                  rows4(y0), rows4(y0 + 4u));
 }
 
 @compute @workgroup_size(LANES)
 fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l: u32) {
     let at = column(wg, l);
-    let qx = vec4<f32>(p.scale * (f32(at.x) + 0.5));
-    let qy0 = rows(at.y0, 0u);
-    let qy1 = rows(at.y0, 1u);
     let s = span(at.m, at.t);
-    var keep0 = vec4<f32>(1.0);
-    var keep1 = vec4<f32>(1.0);
+    var inv0 = vec4<f32>(1.0);
+    var inv1 = vec4<f32>(1.0);
     var n0 = vec4<u32>(0u);
     var n1 = vec4<u32>(0u);
     for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
         for (var i = c0; i < min(s.n, c0 + CHUNK); i++) {
             let t = tri(at.m, face_at(s, i));
-            let a = candidate4(qx, qy0, t);
-            let b = candidate4(qx, qy1, t);
-            keep0 *= select(vec4<f32>(1.0), keep_factor(a.d), a.ok);
-            keep1 *= select(vec4<f32>(1.0), keep_factor(b.d), b.ok);
+            let a = candidate4(at.qx, at.qy0, t);
+            let b = candidate4(at.qx, at.qy1, t);
+            inv0 *= select(vec4<f32>(1.0), inv_keep(a.d), a.ok);
+            inv1 *= select(vec4<f32>(1.0), inv_keep(b.d), b.ok);
             n0 += select(vec4<u32>(0u), vec4<u32>(1u), a.ok);
             n1 += select(vec4<u32>(0u), vec4<u32>(1u), b.ok);
         }
     }
     if (!at.live) { return; }
-    for (var r = 0u; r < TILE; r++) {
-        let y = at.y0 + r;
+    for (var h = 0u; h < 2u; h++) {
+        let y = at.y0 + 4u * h;
         if (y >= p.height) { break; }
-        let keep = select(keep1[r % 4u], keep0[r % 4u], r < 4u);
-        let n = select(n1[r % 4u], n0[r % 4u], r < 4u);
         let pix = (at.m * p.height + y) * p.width + at.x;
-        if (n <= p.k) {
-            alpha[pix] = 1.0 - keep;
-            state[3u * pix] = keep;
-            state[3u * pix + 1u] = bitcast<f32>(NONE);
-            state[3u * pix + 2u] = bitcast<f32>(NONE);
-        } else {
+        let n = select(n1, n0, h == 0u);
+        if (any(n > vec4<u32>(p.k))) {
+            // Four rows of this column to soft_select, which redoes them all.
             spill[atomicAdd(&counts[p.batch * p.tiles_x * p.tiles_y], 1u)] = pix;
+            continue;
+        }
+        let keep = 1.0 / select(inv1, inv0, h == 0u);
+        for (var r = 0u; r < 4u && y + r < p.height; r++) {
+            let o = pix + r * p.width;
+            alpha[o] = 1.0 - keep[r];
+            state[o] = vec4<f32>(keep[r], bitcast<f32>(NONE), bitcast<f32>(NONE), 0.0);
         }
     }
 }
 
-// ---- soft_select: the k nearest of a spilled pixel's candidates ----
-// Candidates gather in a private buffer; when it fills, a quickselect keeps the k nearest and
-// gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
+// ---- soft_select: the k nearest candidates of four rows of a column (a spill entry) ----
+// Each row's candidates gather in its own buffer of BUF (depth key, face, d) entries in
+// `scratch` (per invocation; private arrays this large take LLVM minutes to compile on
+// lavapipe). The k-th nearest key is found by three-way partitions of the keys, out of place
+// between two key buffers, each pass one loop with no divergent inner loops (Hoare's
+// quickselect spent most of its time there). When a buffer fills, it is cut to its k nearest
+// and gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
 const BUF: u32 = 256u;
-var<private> buf_z: array<u32, 256>;
-var<private> buf_f: array<u32, 256>;
-var<private> buf_d: array<f32, 256>;
+// Words of scratch per invocation: four rows of BUF entries of 3 words, two key buffers.
+const SCRATCH: u32 = 4u * BUF * 3u + 2u * BUF * 2u;
+@group(0) @binding(8) var<storage, read_write> scratch: array<u32>;
 
-fn key_less(za: u32, fa: u32, zb: u32, fb: u32) -> bool {
-    return za < zb || (za == zb && fa < fb);
+fn key_less(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.x < b.x || (a.x == b.x && a.y < b.y);
 }
 
-fn swap_entries(i: i32, j: i32) {
-    let z = buf_z[i];
-    let f = buf_f[i];
-    let d = buf_d[i];
-    buf_z[i] = buf_z[j];
-    buf_f[i] = buf_f[j];
-    buf_d[i] = buf_d[j];
-    buf_z[j] = z;
-    buf_f[j] = f;
-    buf_d[j] = d;
+fn key_at(e: u32) -> vec2<u32> {
+    return vec2<u32>(scratch[e], scratch[e + 1u]);
 }
 
-// Reorders entries 0..n so that the k smallest keys come first (Hoare's quickselect; keys are
-// distinct, one per face). Needs k ≤ n.
-fn select_k(n: u32, k: u32) {
-    var lo = 0i;
-    var hi = i32(n) - 1;
-    let kth = i32(k) - 1;
-    while (lo < hi) {
-        let mid = (lo + hi) / 2;
-        let pz = buf_z[mid];
-        let pf = buf_f[mid];
-        var i = lo - 1;
-        var j = hi + 1;
-        loop {
-            i++;
-            while (key_less(buf_z[i], buf_f[i], pz, pf)) { i++; }
-            j--;
-            while (key_less(pz, pf, buf_z[j], buf_f[j])) { j--; }
-            if (i >= j) { break; }
-            swap_entries(i, j);
+// The key of rank `rank` (from 0) among the entries at word `entries` (n of them, distinct
+// keys), with the key buffers at word `keys`.
+fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
+    var src = entries;
+    var stride = 3u;
+    var len = n;
+    var r = rank;
+    var dst = keys;
+    var kth = vec2<u32>(NONE);
+    loop {
+        // Pivot: the median of the first, middle and last keys.
+        let a = key_at(src);
+        let b = key_at(src + stride * (len / 2u));
+        let c = key_at(src + stride * (len - 1u));
+        let lo = select(a, b, key_less(b, a));
+        let hi = select(b, a, key_less(b, a));
+        let piv = select(hi, select(c, lo, key_less(c, lo)), key_less(c, hi));
+        // Keys below the pivot to the front of dst, above it to the back.
+        var below = 0u;
+        var above = 0u;
+        for (var i = 0u; i < len; i++) {
+            let k = key_at(src + stride * i);
+            let less = key_less(k, piv);
+            let more = key_less(piv, k);
+            let d = dst + 2u * select(len - 1u - above, below, less);
+            if (less || more) {
+                scratch[d] = k.x;
+                scratch[d + 1u] = k.y;
+            }
+            below += u32(less);
+            above += u32(more);
         }
-        // Now lo..=j hold keys ≤ the pivot and j + 1..=hi keys ≥ it.
-        if (kth <= j) { hi = j; } else { lo = j + 1; }
+        if (r == below) {
+            kth = piv;
+            break;
+        }
+        if (r < below) {
+            len = below;
+            src = dst;
+        } else {
+            r -= below + 1u;
+            src = dst + 2u * (len - above);
+            len = above;
+        }
+        stride = 2u;
+        dst = select(keys, keys + 2u * BUF, dst == keys);
     }
+    return kth;
 }
 
 // Persistent invocations walk the spill list (its length is only known on the GPU).
@@ -154,49 +182,75 @@ fn select_k(n: u32, k: u32) {
 fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let nt = p.tiles_x * p.tiles_y;
     let spilled = atomicLoad(&counts[p.batch * nt]);
+    let base = SCRATCH * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF) * 3u;
+    let keys = SCRATCH * gid.x + 4u * BUF * 3u;
     for (var j = gid.x; j < spilled; j += nwg.x * LANES) {
         let pix = spill[j];
         let m = pix / (p.width * p.height);
         let x = pix % p.width;
         let y = (pix / p.width) % p.height;
-        let q = p.scale * (vec2<f32>(f32(x), f32(y)) + 0.5);
+        let qx = vec4<f32>(p.scale * (f32(x) + 0.5));
+        let qy = rows4(y);
         let s = span(m, (y / TILE) * p.tiles_x + x / TILE);
-        var n = 0u;
+        var n = vec4<u32>(0u);
+        let rows = min(4u, p.height - y);
         for (var c0 = 0u; c0 < s.n; c0 += CHUNK) {
             let end = min(s.n, c0 + CHUNK);
             var i = c0;
             loop {
-                for (; i < end && n < BUF; i++) {
+                for (; i < end && all(n < vec4<u32>(BUF)); i++) {
                     let f = face_at(s, i);
-                    let c = candidate4(vec4<f32>(q.x), vec4<f32>(q.y), tri(m, f));
-                    if (c.ok.x) {
-                        buf_z[n] = zkey(c.z).x;
-                        buf_f[n] = f;
-                        buf_d[n] = c.d.x;
-                        n++;
+                    let c = candidate4(qx, qy, tri(m, f));
+                    let key = zkey(c.z);
+                    for (var r = 0u; r < 4u; r++) {
+                        if (c.ok[r]) {
+                            let e = base[r] + 3u * n[r];
+                            scratch[e] = key[r];
+                            scratch[e + 1u] = f;
+                            scratch[e + 2u] = bitcast<u32>(c.d[r]);
+                        }
                     }
+                    n += select(vec4<u32>(0u), vec4<u32>(1u), c.ok);
                 }
                 if (i >= end) { break; }
-                select_k(n, p.k);
-                n = p.k;
+                // A full buffer keeps its k nearest, in place. (`rows` is not a constant, so
+                // that this loop is not unrolled into four inlined copies of kth_key.)
+                for (var r = 0u; r < rows; r++) {
+                    if (n[r] == BUF) {
+                        let kth = kth_key(base[r], BUF, p.k - 1u, keys);
+                        var kept = 0u;
+                        for (var e = 0u; e < BUF; e++) {
+                            let at = base[r] + 3u * e;
+                            let k = key_at(at);
+                            let d = scratch[at + 2u];
+                            if (!key_less(kth, k)) {
+                                scratch[base[r] + 3u * kept] = k.x;
+                                scratch[base[r] + 3u * kept + 1u] = k.y;
+                                scratch[base[r] + 3u * kept + 2u] = d;
+                                kept++;
+                            }
+                        }
+                        n[r] = p.k;
+                    }
+                }
             }
         }
-        var keep = 1.0;
-        var kz = NONE;
-        var kf = NONE;
-        if (n > p.k) {
-            select_k(n, p.k);
-            n = p.k;
-            kz = buf_z[n - 1u];
-            kf = buf_f[n - 1u];
+        for (var r = 0u; r < rows; r++) {
+            var kth = vec2<u32>(NONE);
+            if (n[r] > p.k) {
+                kth = kth_key(base[r], n[r], p.k - 1u, keys);
+            }
+            // Π (1 − p) over the keys up to the k-th.
+            var inv = 1.0;
+            for (var e = 0u; e < n[r]; e++) {
+                let at = base[r] + 3u * e;
+                let d = bitcast<f32>(scratch[at + 2u]);
+                inv *= select(1.0, inv_keep(vec4<f32>(d)).x, !key_less(kth, key_at(at)));
+            }
+            let o = pix + r * p.width;
+            alpha[o] = 1.0 - 1.0 / inv;
+            state[o] = vec4<f32>(1.0 / inv, bitcast<vec2<f32>>(kth), 0.0);
         }
-        for (var i = 0u; i < n; i++) {
-            keep *= keep_factor(vec4<f32>(buf_d[i])).x;
-        }
-        alpha[pix] = 1.0 - keep;
-        state[3u * pix] = keep;
-        state[3u * pix + 1u] = bitcast<f32>(kz);
-        state[3u * pix + 2u] = bitcast<f32>(kf);
     }
 }
 
@@ -221,9 +275,6 @@ fn hard4(qx: vec4<f32>, qy: vec4<f32>, t: Tri, f: u32, best: Hit4) -> Hit4 {
 @compute @workgroup_size(LANES)
 fn hard_mask(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l: u32) {
     let at = column(wg, l);
-    let qx = vec4<f32>(p.scale * (f32(at.x) + 0.5));
-    let qy0 = rows(at.y0, 0u);
-    let qy1 = rows(at.y0, 1u);
     let s = span(at.m, at.t);
     var h0 = Hit4(vec4<f32>(3.402823e38), vec4<u32>(NONE));
     var h1 = h0;
@@ -231,8 +282,8 @@ fn hard_mask(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_ind
         for (var i = c0; i < min(s.n, c0 + CHUNK); i++) {
             let f = face_at(s, i);
             let t = tri(at.m, f);
-            h0 = hard4(qx, qy0, t, f, h0);
-            h1 = hard4(qx, qy1, t, f, h1);
+            h0 = hard4(at.qx, at.qy0, t, f, h0);
+            h1 = hard4(at.qx, at.qy1, t, f, h1);
         }
     }
     if (!at.live) { return; }

@@ -24,7 +24,8 @@ pub const SOURCE: &str = concat!(
 );
 
 use Access::{Read as R, ReadWrite as W, Uniform as U};
-/// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill.
+/// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill,
+/// 8 soft_select's scratch.
 const FORWARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -35,8 +36,12 @@ const SELECT: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
     entry: "soft_select",
-    ..FORWARD
+    bindings: &[U, W, R, W, R, R, W, W, W],
 };
+/// Invocations of soft_select, and words of scratch each (`SCRATCH` in soft.wgsl: four rows
+/// of 256 entries × 3 words, two key buffers of 256 × 2).
+const SELECT_INVOCATIONS: usize = 512;
+const SELECT_SCRATCH: usize = 4 * 256 * 3 + 2 * 256 * 2;
 const HARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -76,8 +81,9 @@ pub struct SoftForward {
     pub faces: Value,
     /// [B, F, 12]: the face records of the forward's binning (`soft_bin::Bins::records`).
     pub records: Value,
-    /// [B, H, W, 3]: Π (1 − p) over the kept candidates, then the depth key and face index of
-    /// the k-th nearest candidate as u32 bits (`u32::MAX` twice where every candidate is kept).
+    /// [B, H, W, 4]: Π (1 − p) over the kept candidates, then the depth key and face index of
+    /// the k-th nearest candidate as u32 bits (`u32::MAX` twice where every candidate is kept),
+    /// and a word the backward fills with g·Π(1 − p)/σ.
     pub state: Value,
 }
 
@@ -114,7 +120,7 @@ pub fn soft_silhouette_batch(
     let pixels = batch * s.width * s.height;
     check_numel(plan, alpha, "silhouette", pixels)?;
     check_f32(plan, alpha, "silhouette")?;
-    let state = plan.temp("soft.state", &[batch, s.height, s.width, 3])?;
+    let state = plan.temp("soft.state", &[batch, s.height, s.width, 4])?;
     let spill = plan.temp("soft.spill", &[pixels])?;
     let lanes = lanes(plan);
     let values = [
@@ -133,14 +139,20 @@ pub fn soft_silhouette_batch(
         &values,
         tile_grid(plan, &bins, lanes)?,
     )?;
-    // Persistent invocations: enough to spread the spill list, few enough to start cheaply.
-    let groups = check_u32("spill workgroups", pixels.div_ceil(lanes).min(256))?;
+    // Persistent invocations: enough to spread the spill list, few enough for their scratch.
+    let scratch = plan.temp("soft.select_scratch", &[SELECT_INVOCATIONS, SELECT_SCRATCH])?;
+    let mut values = values.to_vec();
+    values.push(scratch);
     plan.dispatch(
         &SELECT,
         &[("LANES", lanes as f64)],
         &bins.params,
         &values,
-        [groups, 1, 1],
+        [
+            check_u32("spill workgroups", SELECT_INVOCATIONS / lanes)?,
+            1,
+            1,
+        ],
     )?;
     Ok(SoftForward {
         params: *s,
