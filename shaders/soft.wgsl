@@ -108,39 +108,36 @@ fn soft_silhouette(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocati
 }
 
 // ---- soft_select: the k nearest candidates of four rows of a column (a spill entry) ----
-// Each row's candidates gather in its own buffer of BUF (depth key, face, d) entries in
-// `scratch` (per invocation; private arrays this large take LLVM minutes to compile on
-// lavapipe). The k-th nearest key is found by three-way partitions of the keys, out of place
-// between two key buffers, each pass one loop with no divergent inner loops (Hoare's
-// quickselect spent most of its time there). When a buffer fills, it is cut to its k nearest
-// and gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
+// Each row's candidates gather in its own buffer of BUF entries (depth key, face, d bits, 0)
+// in `entries` (per invocation; private arrays this large take LLVM minutes to compile on
+// lavapipe). The k-th nearest key is found by three-way partitions of the (key, face) pairs,
+// out of place between two buffers in `keys`, each pass one loop with no divergent inner loop
+// (Hoare's quickselect spent most of its time there). When a buffer fills, it is cut to its k
+// nearest and gathering goes on, so any number of candidates fits (k ≤ 128 < BUF).
 const BUF: u32 = 256u;
-// Words of scratch per invocation: four rows of BUF entries of 3 words, two key buffers.
-const SCRATCH: u32 = 4u * BUF * 3u + 2u * BUF * 2u;
-@group(0) @binding(8) var<storage, read_write> scratch: array<u32>;
+@group(0) @binding(8) var<storage, read_write> entries: array<vec4<u32>>;
+@group(0) @binding(9) var<storage, read_write> keys: array<vec2<u32>>;
 
 fn key_less(a: vec2<u32>, b: vec2<u32>) -> bool {
     return a.x < b.x || (a.x == b.x && a.y < b.y);
 }
 
-fn key_at(e: u32) -> vec2<u32> {
-    return vec2<u32>(scratch[e], scratch[e + 1u]);
-}
-
-// The key of rank `rank` (from 0) among the entries at word `entries` (n of them, distinct
-// keys), with the key buffers at word `keys`.
-fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
-    var src = entries;
-    var stride = 3u;
+// The key of rank `rank` (from 0) among the n entries from `row` (distinct keys), with the
+// invocation's two key buffers from `kb`.
+fn kth_key(row: u32, n: u32, rank: u32, kb: u32) -> vec2<u32> {
+    for (var i = 0u; i < n; i++) {
+        keys[kb + i] = entries[row + i].xy;
+    }
+    var src = kb;
+    var dst = kb + BUF;
     var len = n;
     var r = rank;
-    var dst = keys;
     var kth = vec2<u32>(NONE);
     loop {
         // Pivot: the median of the first, middle and last keys.
-        let a = key_at(src);
-        let b = key_at(src + stride * (len / 2u));
-        let c = key_at(src + stride * (len - 1u));
+        let a = keys[src];
+        let b = keys[src + len / 2u];
+        let c = keys[src + len - 1u];
         let lo = select(a, b, key_less(b, a));
         let hi = select(b, a, key_less(b, a));
         let piv = select(hi, select(c, lo, key_less(c, lo)), key_less(c, hi));
@@ -148,13 +145,11 @@ fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
         var below = 0u;
         var above = 0u;
         for (var i = 0u; i < len; i++) {
-            let k = key_at(src + stride * i);
+            let k = keys[src + i];
             let less = key_less(k, piv);
             let more = key_less(piv, k);
-            let d = dst + 2u * select(len - 1u - above, below, less);
             if (less || more) {
-                scratch[d] = k.x;
-                scratch[d + 1u] = k.y;
+                keys[dst + select(len - 1u - above, below, less)] = k;
             }
             below += u32(less);
             above += u32(more);
@@ -163,16 +158,16 @@ fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
             kth = piv;
             break;
         }
+        let next = select(kb, kb + BUF, dst == kb);
         if (r < below) {
             len = below;
             src = dst;
         } else {
             r -= below + 1u;
-            src = dst + 2u * (len - above);
+            src = dst + len - above;
             len = above;
         }
-        stride = 2u;
-        dst = select(keys, keys + 2u * BUF, dst == keys);
+        dst = next;
     }
     return kth;
 }
@@ -182,8 +177,8 @@ fn kth_key(entries: u32, n: u32, rank: u32, keys: u32) -> vec2<u32> {
 fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let nt = p.tiles_x * p.tiles_y;
     let spilled = atomicLoad(&counts[p.batch * nt]);
-    let base = SCRATCH * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF) * 3u;
-    let keys = SCRATCH * gid.x + 4u * BUF * 3u;
+    let base = 4u * BUF * gid.x + vec4<u32>(0u, BUF, 2u * BUF, 3u * BUF);
+    let kb = 2u * BUF * gid.x;
     for (var j = gid.x; j < spilled; j += nwg.x * LANES) {
         let pix = spill[j];
         let m = pix / (p.width * p.height);
@@ -204,10 +199,7 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                     let key = zkey(c.z);
                     for (var r = 0u; r < 4u; r++) {
                         if (c.ok[r]) {
-                            let e = base[r] + 3u * n[r];
-                            scratch[e] = key[r];
-                            scratch[e + 1u] = f;
-                            scratch[e + 2u] = bitcast<u32>(c.d[r]);
+                            entries[base[r] + n[r]] = vec4<u32>(key[r], f, bitcast<u32>(c.d[r]), 0u);
                         }
                     }
                     n += select(vec4<u32>(0u), vec4<u32>(1u), c.ok);
@@ -217,16 +209,12 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                 // that this loop is not unrolled into four inlined copies of kth_key.)
                 for (var r = 0u; r < rows; r++) {
                     if (n[r] == BUF) {
-                        let kth = kth_key(base[r], BUF, p.k - 1u, keys);
+                        let kth = kth_key(base[r], BUF, p.k - 1u, kb);
                         var kept = 0u;
                         for (var e = 0u; e < BUF; e++) {
-                            let at = base[r] + 3u * e;
-                            let k = key_at(at);
-                            let d = scratch[at + 2u];
-                            if (!key_less(kth, k)) {
-                                scratch[base[r] + 3u * kept] = k.x;
-                                scratch[base[r] + 3u * kept + 1u] = k.y;
-                                scratch[base[r] + 3u * kept + 2u] = d;
+                            let v = entries[base[r] + e];
+                            if (!key_less(kth, v.xy)) {
+                                entries[base[r] + kept] = v;
                                 kept++;
                             }
                         }
@@ -238,14 +226,13 @@ fn soft_select(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         for (var r = 0u; r < rows; r++) {
             var kth = vec2<u32>(NONE);
             if (n[r] > p.k) {
-                kth = kth_key(base[r], n[r], p.k - 1u, keys);
+                kth = kth_key(base[r], n[r], p.k - 1u, kb);
             }
             // Π (1 − p) over the keys up to the k-th.
             var inv = 1.0;
             for (var e = 0u; e < n[r]; e++) {
-                let at = base[r] + 3u * e;
-                let d = bitcast<f32>(scratch[at + 2u]);
-                inv *= select(1.0, inv_keep(vec4<f32>(d)).x, !key_less(kth, key_at(at)));
+                let v = entries[base[r] + e];
+                inv *= select(1.0, inv_keep(vec4<f32>(bitcast<f32>(v.z))).x, !key_less(kth, v.xy));
             }
             let o = pix + r * p.width;
             alpha[o] = 1.0 - 1.0 / inv;

@@ -25,7 +25,7 @@ pub const SOURCE: &str = concat!(
 
 use Access::{Read as R, ReadWrite as W, Uniform as U};
 /// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill,
-/// 8 soft_select's scratch.
+/// 8 and 9 soft_select's scratch.
 const FORWARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -36,12 +36,13 @@ const SELECT: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
     entry: "soft_select",
-    bindings: &[U, W, R, W, R, R, W, W, W],
+    bindings: &[U, W, R, W, R, R, W, W, W, W],
 };
-/// Invocations of soft_select, and words of scratch each (`SCRATCH` in soft.wgsl: four rows
-/// of 256 entries × 3 words, two key buffers of 256 × 2).
+/// Invocations of soft_select, and the u32 words of scratch each has (`BUF` in soft.wgsl):
+/// candidates of four rows, 256 × 4 words each, and two key buffers of 256 × 2.
 const SELECT_INVOCATIONS: usize = 512;
-const SELECT_SCRATCH: usize = 4 * 256 * 3 + 2 * 256 * 2;
+const SELECT_ENTRIES: usize = 4 * 256 * 4;
+const SELECT_KEYS: usize = 2 * 256 * 2;
 const HARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -140,9 +141,10 @@ pub fn soft_silhouette_batch(
         tile_grid(plan, &bins, lanes)?,
     )?;
     // Persistent invocations: enough to spread the spill list, few enough for their scratch.
-    let scratch = plan.temp("soft.select_scratch", &[SELECT_INVOCATIONS, SELECT_SCRATCH])?;
+    let entries = plan.temp("soft.select_entries", &[SELECT_INVOCATIONS, SELECT_ENTRIES])?;
+    let keys = plan.temp("soft.select_keys", &[SELECT_INVOCATIONS, SELECT_KEYS])?;
     let mut values = values.to_vec();
-    values.push(scratch);
+    values.extend([entries, keys]);
     plan.dispatch(
         &SELECT,
         &[("LANES", lanes as f64)],
