@@ -238,8 +238,17 @@ fn two_octahedra() -> (Vec<f32>, Vec<[u32; 3]>) {
 #[test]
 fn hard_mask_matches_the_scanline_twin_away_from_edges() {
     let (v, f) = two_octahedra();
-    for &(w, h) in &[(7usize, 5usize), (33, 17), (64, 48)] {
+    // Default tile lists, and lists too small for any tile or for most.
+    for &(w, h, cap) in &[
+        (7usize, 5usize, None),
+        (33, 17, None),
+        (64, 48, None),
+        (33, 17, Some(0)),
+        (64, 48, Some(9)),
+    ] {
         let s = settings(w, h, 1);
+        let mut kp = s.kernel_params();
+        kp.bin_capacity = cap;
         let (tv, tf) = (
             upload("v", &[v.len() / 3, 3], &v),
             upload(
@@ -251,7 +260,7 @@ fn hard_mask_matches_the_scanline_twin_away_from_edges() {
         let out = poisoned("mask", &[h, w, 3]);
         let got = run_one(&out, |p, o| {
             let (a, b) = (p.external(&tv), p.external(&tf));
-            soft::hard_mask(p, &s.kernel_params(), a, b, o)
+            soft::hard_mask(p, &kp, a, b, o)
         });
         let (cov, face) = cpu::hard_mask(&s, &v, &f);
         let mut compared = 0;
