@@ -62,6 +62,7 @@ fn gpu_forward_matches_twin_at_awkward_sizes() {
         (7, 5, 3),
         (33, 17, 8),
         (64, 48, 128),
+        (257, 33, 8),
     ] {
         let s = settings(w, h, k);
         let (tv, tf) = (
@@ -183,7 +184,13 @@ fn twin(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> (Vec<f32>, Ve
 fn gpu_backward_matches_twin() {
     let (v, f) = octahedron(0.12);
     let mut rng = Rng::new(201);
-    for &(w, h, k) in &[(7usize, 5usize, 3usize), (33, 17, 8), (48, 40, 128)] {
+    for &(w, h, k) in &[
+        (1usize, 1usize, 1usize),
+        (7, 5, 3),
+        (33, 17, 8),
+        (48, 40, 128),
+        (257, 33, 8),
+    ] {
         let s = settings(w, h, k);
         let g = rng.vec(w * h, 1.0);
         let got = gpu_backward(&s, &v, &f, &g);
