@@ -111,7 +111,6 @@ pub fn soft_silhouette_batch(
     faces: Value,
     alpha: Value,
 ) -> Result<SoftForward> {
-    let bins = bin_faces(plan, s, batch, vertices, faces)?;
     if s.faces_per_pixel == 0 || s.faces_per_pixel > MAX_FACES_PER_PIXEL {
         return Err(Error::Invalid(format!(
             "soft silhouette: faces_per_pixel {} (1..={MAX_FACES_PER_PIXEL})",
@@ -121,8 +120,10 @@ pub fn soft_silhouette_batch(
     let pixels = batch * s.width * s.height;
     check_numel(plan, alpha, "silhouette", pixels)?;
     check_f32(plan, alpha, "silhouette")?;
+    let bins = bin_faces(plan, s, batch, vertices, faces)?;
     let state = plan.temp("soft.state", &[batch, s.height, s.width, 4])?;
-    let spill = plan.temp("soft.spill", &[pixels])?;
+    // One entry per four-row column piece at most.
+    let spill = plan.temp("soft.spill", &[batch * s.width * s.height.div_ceil(4)])?;
     let lanes = lanes(plan);
     let values = [
         alpha,
@@ -181,8 +182,8 @@ pub fn hard_mask(
         faces_per_pixel: 1,
         ..*s
     };
-    let bins = bin_faces(plan, &s, 1, vertices, faces)?;
     check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
+    let bins = bin_faces(plan, &s, 1, vertices, faces)?;
     let lanes = lanes(plan);
     plan.dispatch(
         &HARD,
