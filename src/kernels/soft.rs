@@ -25,7 +25,7 @@ pub const SOURCE: &str = concat!(
 
 use Access::{Read as R, ReadWrite as W, Uniform as U};
 /// Bindings: 1 α (or the hard mask), 2 records, 3 counts, 4 offsets, 5 lists, 6 state, 7 spill,
-/// 8 soft_select's scratch.
+/// 8 and 9 soft_select's scratch.
 const FORWARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -36,12 +36,13 @@ const SELECT: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
     entry: "soft_select",
-    bindings: &[U, W, R, W, R, R, W, W, W],
+    bindings: &[U, W, R, W, R, R, W, W, W, W],
 };
-/// Invocations of soft_select, and words of scratch each (`SCRATCH` in soft.wgsl: four rows
-/// of 256 entries × 3 words, two key buffers of 256 × 2).
+/// Invocations of soft_select, and the u32 words of scratch each has (`BUF` in soft.wgsl):
+/// candidates of four rows, 256 × 4 words each, and two key buffers of 256 × 2.
 const SELECT_INVOCATIONS: usize = 512;
-const SELECT_SCRATCH: usize = 4 * 256 * 3 + 2 * 256 * 2;
+const SELECT_ENTRIES: usize = 4 * 256 * 4;
+const SELECT_KEYS: usize = 2 * 256 * 2;
 const HARD: KernelSpec = KernelSpec {
     family: "soft",
     source: SOURCE,
@@ -110,7 +111,6 @@ pub fn soft_silhouette_batch(
     faces: Value,
     alpha: Value,
 ) -> Result<SoftForward> {
-    let bins = bin_faces(plan, s, batch, vertices, faces)?;
     if s.faces_per_pixel == 0 || s.faces_per_pixel > MAX_FACES_PER_PIXEL {
         return Err(Error::Invalid(format!(
             "soft silhouette: faces_per_pixel {} (1..={MAX_FACES_PER_PIXEL})",
@@ -120,8 +120,10 @@ pub fn soft_silhouette_batch(
     let pixels = batch * s.width * s.height;
     check_numel(plan, alpha, "silhouette", pixels)?;
     check_f32(plan, alpha, "silhouette")?;
+    let bins = bin_faces(plan, s, batch, vertices, faces)?;
     let state = plan.temp("soft.state", &[batch, s.height, s.width, 4])?;
-    let spill = plan.temp("soft.spill", &[pixels])?;
+    // One entry per four-row column piece at most.
+    let spill = plan.temp("soft.spill", &[batch * s.width * s.height.div_ceil(4)])?;
     let lanes = lanes(plan);
     let values = [
         alpha,
@@ -140,9 +142,10 @@ pub fn soft_silhouette_batch(
         tile_grid(plan, &bins, lanes)?,
     )?;
     // Persistent invocations: enough to spread the spill list, few enough for their scratch.
-    let scratch = plan.temp("soft.select_scratch", &[SELECT_INVOCATIONS, SELECT_SCRATCH])?;
+    let entries = plan.temp("soft.select_entries", &[SELECT_INVOCATIONS, SELECT_ENTRIES])?;
+    let keys = plan.temp("soft.select_keys", &[SELECT_INVOCATIONS, SELECT_KEYS])?;
     let mut values = values.to_vec();
-    values.push(scratch);
+    values.extend([entries, keys]);
     plan.dispatch(
         &SELECT,
         &[("LANES", lanes as f64)],
@@ -179,8 +182,8 @@ pub fn hard_mask(
         faces_per_pixel: 1,
         ..*s
     };
-    let bins = bin_faces(plan, &s, 1, vertices, faces)?;
     check_numel(plan, out, "hard mask", s.width * s.height * 3)?;
+    let bins = bin_faces(plan, &s, 1, vertices, faces)?;
     let lanes = lanes(plan);
     plan.dispatch(
         &HARD,
