@@ -104,7 +104,12 @@ fn small() -> (FitConfig, Problem) {
 
 fn perturbed(p: &Problem, b: usize) -> [f64; 10] {
     let mut x: [f64; 10] = std::array::from_fn(|i| p.init_params[b * 10 + i] as f64);
-    // Off the initialisation, with a non-zero scale so every term is active.
+    // Off the initialisation, with a non-zero scale so every term is active, and off the
+    // axis-aligned initial rotations: faces seen exactly edge-on make the rasteriser's
+    // perspective depth degenerate, where no derivative exists.
+    x[1] += 0.11;
+    x[2] -= 0.07;
+    x[4] += 0.05;
     x[6] += 0.004 * b as f64;
     x[9] = 0.05;
     x

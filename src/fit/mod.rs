@@ -63,13 +63,15 @@ pub struct Curve {
 /// What EC-fit returns.
 #[derive(Clone, Debug)]
 pub struct FitResult {
-    /// Object parameters [B × 10] after stage 1 and after stage 2.
+    /// Object parameters [B × 10] after stage 1 and after stage 2, about `origin` (see
+    /// [`FitResult::posed_template`]).
     pub stage1_params: Vec<f32>,
     pub stage2_params: Vec<f32>,
     /// The chosen initialisation and its name.
     pub best: usize,
     pub init_names: Vec<String>,
-    /// The fitted object: rotation (row-major), translation (m), scale.
+    /// The fitted object in its template's frame: camera = scale · rotation · template +
+    /// translation (rotation row-major, metres).
     pub rotation: [f32; 9],
     pub translation: [f32; 3],
     pub scale: f32,
@@ -87,6 +89,19 @@ pub struct FitResult {
     pub curves: [Curve; 3],
     /// Wall-clock seconds per stage (including plan building).
     pub seconds: [f64; 3],
+    /// The template point the parameters rotate about ([`Problem::origin`]).
+    pub origin: [f32; 3],
+}
+
+impl FitResult {
+    /// Camera-frame positions of template points [N × 3] under one hypothesis's parameters.
+    pub fn posed_template(&self, params: &[f32], template: &[f32]) -> Vec<f32> {
+        let centred: Vec<f32> = template
+            .chunks_exact(3)
+            .flat_map(|q| (0..3).map(move |k| q[k] - self.origin[k]))
+            .collect();
+        posed(params, &centred)
+    }
 }
 
 /// Object slot names, in loss-row order.
@@ -117,6 +132,57 @@ pub fn posed(params: &[f32], points: &[f32]) -> Vec<f32> {
         .collect()
 }
 
+/// Runs `steps` optimisation steps in submits of `k` (`plan_for(n)` records n steps), reading
+/// the loss rows back once per submit (`read(n)`: per step, one row per hypothesis) into a
+/// curve, and reporting progress.
+#[allow(clippy::too_many_arguments)]
+fn optimise(
+    gpu: &Gpu,
+    stage: usize,
+    steps: usize,
+    k: usize,
+    slots: &[&'static str],
+    plan_for: &dyn Fn(usize) -> Result<crate::gpu::Plan>,
+    read: &dyn Fn(usize) -> Result<Vec<Vec<Vec<f32>>>>,
+    total: &dyn Fn(&[f32]) -> f64,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Curve> {
+    let full = plan_for(k)?;
+    let tail = match steps % k {
+        0 => None,
+        rest => Some(plan_for(rest)?),
+    };
+    let mut curve = Curve {
+        slots: slots.to_vec(),
+        ..Curve::default()
+    };
+    let mut done = 0;
+    while done < steps {
+        let n = (steps - done).min(k);
+        match (&tail, n == k) {
+            (Some(t), false) => t.run(gpu)?,
+            _ => full.run(gpu)?,
+        }
+        for per in read(n)? {
+            curve.total.push(per.iter().map(|r| total(r)).collect());
+            curve.rows.push(per);
+        }
+        done += n;
+        let loss = curve
+            .total
+            .last()
+            .map(|t| t.iter().copied().fold(f64::INFINITY, f64::min))
+            .unwrap_or(f64::NAN);
+        progress(&Progress {
+            stage,
+            step: done,
+            steps,
+            loss,
+        });
+    }
+    Ok(curve)
+}
+
 fn run_object_stage(
     gpu: &Gpu,
     stage: &ObjectStage,
@@ -131,58 +197,28 @@ fn run_object_stage(
         &cfg.stage2
     };
     stage.reset(gpu, sched)?;
-    let k = cfg.steps_per_submit;
-    let full = stage.step_plan(gpu, cfg, terms, k)?;
-    let rest = sched.steps % k;
-    let tail = if rest > 0 {
-        Some(stage.step_plan(gpu, cfg, terms, rest)?)
-    } else {
-        None
+    let read = |n| -> Result<Vec<Vec<Vec<f32>>>> {
+        Ok(stage
+            .read_losses(gpu, n)?
+            .iter()
+            .map(|rows| {
+                rows.chunks(object_stage::SLOTS)
+                    .map(|r| r.to_vec())
+                    .collect()
+            })
+            .collect())
     };
-    let mut curve = Curve {
-        slots: OBJECT_SLOTS.to_vec(),
-        ..Curve::default()
-    };
-    let mut done = 0;
-    while done < sched.steps {
-        let n = (sched.steps - done).min(k);
-        match (&tail, n == k) {
-            (_, true) => full.run(gpu)?,
-            (Some(t), false) => t.run(gpu)?,
-            (None, false) => unreachable_plan()?,
-        }
-        for rows in stage.read_losses(gpu, n)? {
-            let per: Vec<Vec<f32>> = rows
-                .chunks(object_stage::SLOTS)
-                .map(|r| r.to_vec())
-                .collect();
-            curve.total.push(
-                per.iter()
-                    .map(|r| object_stage::total(r, cfg, terms))
-                    .collect(),
-            );
-            curve.rows.push(per);
-        }
-        done += n;
-        let loss = curve
-            .total
-            .last()
-            .map(|t| t.iter().copied().fold(f64::INFINITY, f64::min))
-            .unwrap_or(f64::NAN);
-        progress(&Progress {
-            stage: number,
-            step: done,
-            steps: sched.steps,
-            loss,
-        });
-    }
-    Ok(curve)
-}
-
-fn unreachable_plan() -> Result<()> {
-    Err(crate::Error::Invalid(
-        "internal: no plan for a partial submit".into(),
-    ))
+    optimise(
+        gpu,
+        number,
+        sched.steps,
+        cfg.steps_per_submit,
+        &OBJECT_SLOTS,
+        &|n| stage.step_plan(gpu, cfg, terms, n),
+        &read,
+        &|r| object_stage::total(r, cfg, terms),
+        progress,
+    )
 }
 
 /// Runs the three stages on `sample`. `model` is the MANO model the hand initialisation refers
@@ -247,6 +283,12 @@ pub fn fit(
     let t3 = Instant::now();
     let d6: [f64; 6] = std::array::from_fn(|i| best_params[i] as f64);
     let r = crate::kernels::rotations::cpu::rot6d_to_matrix(d6).map(|x| x as f32);
+    let scale = best_params[9].exp();
+    // camera = s R (p − origin) + t′ = s R p + (t′ − s R origin).
+    let c = problem.origin;
+    let translation: [f32; 3] = std::array::from_fn(|i| {
+        best_params[6 + i] - scale * (0..3).map(|k| r[i * 3 + k] * c[k]).sum::<f32>()
+    });
     Ok(FitResult {
         object_initial: posed(&pick(&problem.init_params), &problem.object_vertices),
         object_stage1: posed(&pick(&stage1_params), &problem.object_vertices),
@@ -255,8 +297,9 @@ pub fn fit(
         best,
         init_names: problem.init_names.clone(),
         rotation: r,
-        translation: [best_params[6], best_params[7], best_params[8]],
-        scale: best_params[9].exp(),
+        translation,
+        scale,
+        origin: problem.origin,
         object_final,
         hand_initial: problem.hand_vertices.clone(),
         hand_final,
@@ -278,39 +321,23 @@ fn run_hand_stage(
     cfg: &FitConfig,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Curve> {
-    let sched = &cfg.stage3;
-    hs.reset(gpu, sched)?;
-    let k = cfg.steps_per_submit;
-    let full = hs.step_plan(gpu, layer, cfg, k)?;
-    let rest = sched.steps % k;
-    let tail = if rest > 0 {
-        Some(hs.step_plan(gpu, layer, cfg, rest)?)
-    } else {
-        None
+    hs.reset(gpu, &cfg.stage3)?;
+    let read = |n| -> Result<Vec<Vec<Vec<f32>>>> {
+        Ok(hs
+            .read_losses(gpu, n)?
+            .into_iter()
+            .map(|r| vec![r])
+            .collect())
     };
-    let mut curve = Curve {
-        slots: HAND_SLOTS.to_vec(),
-        ..Curve::default()
-    };
-    let mut done = 0;
-    while done < sched.steps {
-        let n = (sched.steps - done).min(k);
-        match (&tail, n == k) {
-            (_, true) => full.run(gpu)?,
-            (Some(t), false) => t.run(gpu)?,
-            (None, false) => unreachable_plan()?,
-        }
-        for rows in hs.read_losses(gpu, n)? {
-            curve.total.push(vec![hand_stage::total(&rows, cfg)]);
-            curve.rows.push(vec![rows]);
-        }
-        done += n;
-        progress(&Progress {
-            stage: 3,
-            step: done,
-            steps: sched.steps,
-            loss: curve.total.last().map(|t| t[0]).unwrap_or(f64::NAN),
-        });
-    }
-    Ok(curve)
+    optimise(
+        gpu,
+        3,
+        cfg.stage3.steps,
+        cfg.steps_per_submit,
+        &HAND_SLOTS,
+        &|n| hs.step_plan(gpu, layer, cfg, n),
+        &read,
+        &|r| hand_stage::total(r, cfg),
+        progress,
+    )
 }

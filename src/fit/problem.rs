@@ -103,10 +103,15 @@ pub struct Problem {
     pub hand_target: Vec<f32>,
     pub occlusion: Vec<f32>,
     pub hand_occluder: Vec<f32>,
-    /// Object template vertices [V × 3] and faces.
+    /// The object frame's origin for the optimisation: the template contact points' centroid.
+    /// Rotating about it instead of the template's own origin decouples rotation from
+    /// translation in the contact term (stage 1 converged several times slower without it).
+    /// Template coordinates below are relative to it.
+    pub origin: [f32; 3],
+    /// Object template vertices [V × 3] (relative to `origin`) and faces.
     pub object_vertices: Vec<f32>,
     pub object_faces: Vec<[u32; 3]>,
-    /// Template-frame object contact points [C × 3].
+    /// Template-frame object contact points [C × 3] (relative to `origin`).
     pub object_contacts: Vec<f32>,
     /// The initial posed hand [778 × 3] and its contact points [C × 3] (camera frame).
     pub hand_vertices: Vec<f32>,
@@ -261,7 +266,7 @@ impl Problem {
         .iter()
         .map(|&x| x as f32)
         .collect();
-        let object_contacts = sample.object_contact_points();
+        let raw_contacts = sample.object_contact_points();
         let c = sample.contacts.len() as f64;
         let mean = |p: &[f32]| {
             let mut m = [0.0f64; 3];
@@ -272,21 +277,33 @@ impl Problem {
             }
             m
         };
-        let (hm, om) = (mean(&hand_contacts), mean(&object_contacts));
+        let (hm, om) = (mean(&hand_contacts), mean(&raw_contacts));
+        let origin = om.map(|x| x as f32);
+        let centred = |p: &[f32]| -> Vec<f32> {
+            p.chunks_exact(3)
+                .flat_map(|q| (0..3).map(move |k| q[k] - origin[k]))
+                .collect()
+        };
+        let object_contacts = centred(&raw_contacts);
         let rotations = initial_rotations(cfg.initialisations, &sample.pose_priors, cfg.seed);
         let mut init_params = Vec::new();
         let mut init_names = Vec::new();
         for (name, r) in rotations {
-            // Translation: the rotated template's contact centroid onto the hand's.
-            let ro: Vec<f64> = (0..3)
-                .map(|i| (0..3).map(|k| r[i * 3 + k] * om[k]).sum())
-                .collect();
+            // Translation: the (rotated) contact centroid, the origin, onto the hand's.
             let d6 = rot::matrix_to_rot6d(r);
             init_params.extend(d6.iter().map(|&x| x as f32));
-            init_params.extend((0..3).map(|k| (hm[k] - ro[k]) as f32));
+            init_params.extend(hm.iter().map(|&x| x as f32));
             init_params.push(0.0);
             init_names.push(name);
         }
+        let flat: Vec<f32> = sample
+            .object
+            .mesh
+            .vertices
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
         Ok(Problem {
             window,
             soft,
@@ -294,14 +311,8 @@ impl Problem {
             hand_target,
             occlusion,
             hand_occluder,
-            object_vertices: sample
-                .object
-                .mesh
-                .vertices
-                .iter()
-                .flatten()
-                .copied()
-                .collect(),
+            origin,
+            object_vertices: centred(&flat),
             object_faces: sample.object.mesh.faces.clone(),
             object_contacts,
             hand_vertices,

@@ -1,8 +1,8 @@
 //! Synthetic EC-fit samples and their evaluation: the synthetic stand-in hand in a grasp-like
 //! pose, an object from the template pool touching it (placed by bisection until the deepest
 //! hand vertex is 2 mm inside), masks rendered with a rectangular occluder in front, contact
-//! pairs from the true contact (dense-hand vertices within 4 mm of the surface, each with its
-//! closest surface point), and a hand initialisation perturbed like a single-image estimate
+//! pairs from the true contact (dense-hand vertices within 3 mm of the surface — ARCTIC's
+//! contact threshold — each with its closest surface point), and a hand initialisation perturbed like a single-image estimate
 //! (10–20 mm, 10°). The object is initialised only by EC-fit's initialisation scheme.
 
 use super::sample::{Camera, Contact, HandInit, ManoParams, Mask, Sample};
@@ -18,6 +18,9 @@ use crate::kernels::sdf::cpu::closest_on_triangle;
 use crate::object::{Category, Template};
 use crate::render::penetration::{signed_distances, MeshRef};
 use crate::render::soft::{cpu::hard_mask, SoftSettings};
+
+/// Hand vertices this close to the object surface (or inside it) are in contact, metres.
+pub const CONTACT_M: f32 = 0.003;
 
 /// How a synthetic sample is made.
 #[derive(Clone, Debug)]
@@ -212,7 +215,7 @@ pub fn generate(gpu: &Gpu, model: &ManoModel, o: &SyntheticOptions) -> Result<Sy
     }
     let d = hi;
     let object = place(d);
-    // Contacts: dense-hand vertices within 4 mm of the surface (or inside), with their
+    // Contacts: dense-hand vertices within CONTACT_M of the surface (or inside), with their
     // closest surface points on the template.
     let dense = DenseHand::new(model)?;
     let dense_v = dense.pose(&hand)?;
@@ -230,7 +233,7 @@ pub fn generate(gpu: &Gpu, model: &ManoModel, o: &SyntheticOptions) -> Result<Sy
         [object[i] as f64, object[i + 1] as f64, object[i + 2] as f64]
     };
     for (i, row) in sd.chunks_exact(4).enumerate() {
-        if row[0] < -0.004 {
+        if row[0] < -CONTACT_M {
             continue;
         }
         let q = [
@@ -505,7 +508,7 @@ pub fn evaluate(
         .flatten()
         .copied()
         .collect();
-    let stage1 = super::posed(&r.stage1_params[best1 * 10..best1 * 10 + 10], &tv);
+    let stage1 = r.posed_template(&r.stage1_params[best1 * 10..best1 * 10 + 10], &tv);
     let wrist = |v: &[f32]| {
         let mut w = [0.0f64; 3];
         for (i, p) in v.chunks_exact(3).enumerate() {

@@ -8,6 +8,26 @@ use super::problem::Problem;
 use crate::kernels::{contact, mask_loss, prior, rigid, sdf_grid};
 use crate::render::soft::cpu::soft_silhouette;
 
+/// (L_iou, L_c, ∂(w_iou L_iou + w_c L_c)/∂α) from the mask-loss twin, which weighs L_iou by 1:
+/// ∂L_c is the difference of its λ = 1 and λ = 0 gradients.
+fn weighted_mask_loss(
+    width: usize,
+    (wi, wc): (f64, f64),
+    alpha: &[f64],
+    target: &[f32],
+    hand: &[f32],
+    occ: &[f32],
+) -> (f64, f64, Vec<f64>) {
+    let (li, lc, g_iou) = mask_loss::cpu::mask_loss(width, 0.0, alpha, target, hand, occ);
+    let (_, _, g_both) = mask_loss::cpu::mask_loss(width, 1.0, alpha, target, hand, occ);
+    let g = g_iou
+        .iter()
+        .zip(&g_both)
+        .map(|(a, b)| wi * a + wc * (b - a))
+        .collect();
+    (li, lc, g)
+}
+
 /// The hand's signed-distance grid as the GPU built it ([N × 4] rows, column 0 = ψ).
 pub struct GridRef<'a> {
     pub spec: &'a sdf_grid::GridSpec,
@@ -38,28 +58,15 @@ pub fn object_loss(
     let verts = rigid::cpu::rigid_forward(params, &tv);
     let v32: Vec<f32> = verts.iter().map(|&x| x as f32).collect();
     let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.object_faces, None);
-    // ∂(w L_iou + λ L_c)/∂α from the twin's ∂(L_iou + λ' L_c) with λ' = λ / w.
     let (wi, wc) = (w.object_mask as f64, w.object_centroid as f64);
-    let (li, lcen, g_alpha) = if wi > 0.0 {
-        let (a, b, g) = mask_loss::cpu::mask_loss(
-            p.soft.width,
-            wc / wi,
-            &alpha,
-            &p.object_target,
-            &p.hand_target,
-            &p.occlusion,
-        );
-        (a, b, g.iter().map(|x| x * wi).collect::<Vec<f64>>())
-    } else {
-        mask_loss::cpu::mask_loss(
-            p.soft.width,
-            wc,
-            &alpha,
-            &p.object_target,
-            &p.hand_target,
-            &p.occlusion,
-        )
-    };
+    let (li, lcen, g_alpha) = weighted_mask_loss(
+        p.soft.width,
+        (wi, wc),
+        &alpha,
+        &p.object_target,
+        &p.hand_target,
+        &p.occlusion,
+    );
     row[1] = li;
     row[2] = lcen;
     let ga32: Vec<f32> = g_alpha.iter().map(|&x| x as f32).collect();
@@ -121,18 +128,17 @@ pub fn hand_loss(
     let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.hand_faces, None);
     let none = vec![0.0f32; alpha.len()];
     let (wi, wc) = (w.hand_mask as f64, w.hand_centroid as f64);
-    let (li, lc, g_alpha) = mask_loss::cpu::mask_loss(
+    let (li, lc, g_alpha) = weighted_mask_loss(
         p.soft.width,
-        if wi > 0.0 { wc / wi } else { wc },
+        (wi, wc),
         &alpha,
         &p.hand_target,
         &none,
         &p.hand_occluder,
     );
-    let scale = if wi > 0.0 { wi } else { 1.0 };
     row[1] = li;
     row[2] = lc;
-    let ga32: Vec<f32> = g_alpha.iter().map(|&g| (g * scale) as f32).collect();
+    let ga32: Vec<f32> = g_alpha.iter().map(|&g| g as f32).collect();
     let (_, g_sil) = soft_silhouette(&p.soft, &v32, &p.hand_faces, Some(&ga32));
     let hc = contact::cpu::sparse_gather(&p.contact_map, &verts);
     let (lcon, g_o) = contact::cpu::contact_loss(&hc, &f(fixed.object_contacts));
