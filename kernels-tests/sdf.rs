@@ -204,3 +204,68 @@ fn penetration_depth_and_volume_of_overlapping_cubes() {
     assert!((pen::max_depth(gpu(), &pts, o).unwrap() - 0.02).abs() < 1e-6);
     assert_eq!(pen::max_depth(gpu(), &[0.3, 0.3, 0.3], o).unwrap(), 0.0);
 }
+
+#[test]
+fn metrics_measure_penetration_from_posed_meshes() {
+    use hopgpu::metrics::aggregate::{keys, SequenceMetrics};
+    use hopgpu::metrics::penetration::add_penetration_from_meshes;
+    let (v, f) = cube();
+    let obj: Vec<f32> = v.iter().map(|x| x * 0.1).collect();
+    // Frame 0: the "hand" cube overlaps the object by half (its corners 5 cm deep in x);
+    // frame 1: apart; frame 2: invalid (not measured).
+    let shifted = |dx: f32| -> Vec<f32> {
+        obj.chunks_exact(3)
+            .flat_map(|p| [p[0] + dx, p[1], p[2]])
+            .collect()
+    };
+    let hands = vec![shifted(0.05), shifted(0.3), shifted(0.0)];
+    let objects = vec![obj.clone(), obj.clone(), obj.clone()];
+    let mut m = SequenceMetrics {
+        name: "cubes".into(),
+        num_frames: 3,
+        ..Default::default()
+    };
+    add_penetration_from_meshes(
+        gpu(),
+        &mut m,
+        &f,
+        &f,
+        &hands,
+        &objects,
+        &[true, true, false],
+    )
+    .unwrap();
+    let depth = &m.series[keys::PEN_DEPTH];
+    let volume = &m.series[keys::PEN_VOLUME];
+    // Against the CPU twins of the two measures (mm and cm³ in the series).
+    use hopgpu::render::penetration::{cpu as pen, MeshRef};
+    let (o, h) = (
+        MeshRef {
+            vertices: &obj,
+            faces: &f,
+        },
+        MeshRef {
+            vertices: &hands[0],
+            faces: &f,
+        },
+    );
+    let want_depth = 1e3 * pen::max_depth(&hands[0], o);
+    assert!(
+        (depth[0] - want_depth).abs() < 1e-3,
+        "depth {} mm vs {want_depth}",
+        depth[0]
+    );
+    assert!(
+        (volume[0] - pen::volume_cm3(h, o)).abs() < 1e-6,
+        "volume {} cm³",
+        volume[0]
+    );
+    assert!((volume[0] - 500.0).abs() < 1e-6, "volume {} cm³", volume[0]);
+    assert_eq!((depth[1], volume[1]), (0.0, 0.0));
+    assert!(depth[2].is_nan() && volume[2].is_nan());
+    // Mismatched lengths are errors.
+    assert!(
+        add_penetration_from_meshes(gpu(), &mut m, &f, &f, &hands[..2], &objects, &[true; 3])
+            .is_err()
+    );
+}

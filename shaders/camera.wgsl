@@ -43,3 +43,22 @@ fn project(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     out[2u * i] = p.k.x * x / z + p.k.z;
     out[2u * i + 1u] = p.k.y * y / z + p.k.w;
 }
+
+// project_backward: ∂L/∂(x, y, z) from ∂L/∂(u, v):
+//   ∂u/∂x = fx/z, ∂v/∂y = fy/z, ∂u/∂z = −fx·x/z², ∂v/∂z = −fy·y/z².
+@group(0) @binding(3) var<storage, read> grad_pixels: array<f32>;
+
+@compute @workgroup_size(64)
+fn project_backward(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                    @builtin(local_invocation_index) lid: u32) {
+    let i = index(wg, nwg, lid);
+    if (i >= p.n) { return; }
+    let x = src[3u * i];
+    let y = src[3u * i + 1u];
+    let z = src[3u * i + 2u];
+    let gu = grad_pixels[2u * i];
+    let gv = grad_pixels[2u * i + 1u];
+    out[3u * i] = gu * p.k.x / z;
+    out[3u * i + 1u] = gv * p.k.y / z;
+    out[3u * i + 2u] = -(gu * p.k.x * x + gv * p.k.y * y) / (z * z);
+}

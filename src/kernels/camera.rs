@@ -1,5 +1,5 @@
-//! Cameras: weak-perspective → translation, and pinhole projection (OpenCV convention: x right,
-//! y down, z forward; pixels).
+//! Cameras: weak-perspective → translation, and pinhole projection and its backward (OpenCV
+//! convention: x right, y down, z forward; pixels).
 
 use super::{check_f32, check_numel, check_u32, grid, numel, words};
 use crate::error::{Error, Result};
@@ -55,8 +55,43 @@ pub fn cam_to_translation(
     plan.dispatch(&CAM, &[], &p, &[out, cam], g)
 }
 
-/// `points` [..., 3] (camera frame, metres) → `out` [..., 2] pixels.
-pub fn project(plan: &mut PlanBuilder, points: Value, k: [f32; 4], out: Value) -> Result<()> {
+const PROJECT_BACKWARD: KernelSpec = KernelSpec {
+    family: "camera",
+    source: SOURCE,
+    entry: "project_backward",
+    bindings: &[
+        Access::Uniform,
+        Access::ReadWrite,
+        Access::Read,
+        Access::Read,
+    ],
+};
+
+/// The backward of [`project`]: `points` [..., 3] and `grad_pixels` [..., 2] = ∂L/∂(u, v) →
+/// `grad_points` [..., 3] = ∂L/∂(x, y, z) (per metre).
+pub fn project_backward(
+    plan: &mut PlanBuilder,
+    points: Value,
+    k: [f32; 4],
+    grad_pixels: Value,
+    grad_points: Value,
+) -> Result<()> {
+    let n = point_count(plan, points)?;
+    check_f32(plan, grad_pixels, "∂L/∂pixels")?;
+    check_numel(plan, grad_pixels, "∂L/∂pixels", n * 2)?;
+    check_numel(plan, grad_points, "∂L/∂points", n * 3)?;
+    let p = project_params(n, k)?;
+    let g = grid(plan, n, 64)?;
+    plan.dispatch(
+        &PROJECT_BACKWARD,
+        &[],
+        &p,
+        &[grad_points, points, grad_pixels],
+        g,
+    )
+}
+
+fn point_count(plan: &PlanBuilder, points: Value) -> Result<usize> {
     check_f32(plan, points, "points")?;
     let n = numel(plan, points);
     if n % 3 != 0 {
@@ -66,9 +101,12 @@ pub fn project(plan: &mut PlanBuilder, points: Value, k: [f32; 4], out: Value) -
             format!("{:?}", plan.shape(points)),
         ));
     }
-    check_numel(plan, out, "projections", n / 3 * 2)?;
-    let p = words(&[
-        check_u32("points", n / 3)?,
+    Ok(n / 3)
+}
+
+fn project_params(n: usize, k: [f32; 4]) -> Result<Vec<u8>> {
+    Ok(words(&[
+        check_u32("points", n)?,
         0,
         0,
         0,
@@ -76,8 +114,15 @@ pub fn project(plan: &mut PlanBuilder, points: Value, k: [f32; 4], out: Value) -
         k[1].to_bits(),
         k[2].to_bits(),
         k[3].to_bits(),
-    ]);
-    let g = grid(plan, n / 3, 64)?;
+    ]))
+}
+
+/// `points` [..., 3] (camera frame, metres) → `out` [..., 2] pixels.
+pub fn project(plan: &mut PlanBuilder, points: Value, k: [f32; 4], out: Value) -> Result<()> {
+    let n = point_count(plan, points)?;
+    check_numel(plan, out, "projections", n * 2)?;
+    let p = project_params(n, k)?;
+    let g = grid(plan, n, 64)?;
     plan.dispatch(&PROJECT, &[], &p, &[out, points], g)
 }
 
@@ -89,6 +134,15 @@ pub mod cpu {
             cam[1],
             cam[2],
             (2.0 * focal as f64 / (res as f64 * (cam[0] as f64).max(0.1))) as f32,
+        ]
+    }
+    /// ∂L/∂p of one point from ∂L/∂(u, v).
+    pub fn project_backward(p: [f64; 3], k: [f32; 4], g: [f64; 2]) -> [f64; 3] {
+        let (fx, fy) = (k[0] as f64, k[1] as f64);
+        [
+            g[0] * fx / p[2],
+            g[1] * fy / p[2],
+            -(g[0] * fx * p[0] + g[1] * fy * p[1]) / (p[2] * p[2]),
         ]
     }
     /// Pinhole projection of one point, `k` = (fx, fy, cx, cy).
