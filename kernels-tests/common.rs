@@ -91,3 +91,25 @@ pub fn run_one(
 
 /// The awkward sizes every kernel is tested at.
 pub const AWKWARD: &[usize] = &[1, 7, 33, 257];
+
+/// Sparse skinning weights [verts × 16] like MANO's: joint `v % 16` and each other joint with
+/// probability about (1 − threshold) / 2, rows summing to one.
+pub fn sparse_weights(rng: &mut Rng, verts: usize, threshold: f32) -> Vec<f32> {
+    let mut w = vec![0.0f32; verts * 16];
+    for (v, row) in w.chunks_exact_mut(16).enumerate() {
+        let raw: Vec<f32> = (0..16)
+            .map(|j| {
+                if j == v % 16 || rng.uniform() > threshold {
+                    rng.uniform().abs() + 0.01
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let s: f32 = raw.iter().sum();
+        for (o, r) in row.iter_mut().zip(&raw) {
+            *o = r / s;
+        }
+    }
+    w
+}

@@ -37,23 +37,8 @@ fn chain_skin_joints_keypoints_match_twins() {
         let rot64 = random_rotations(&mut rng, batch);
         let joints: Vec<f32> = rng.vec(batch * 48, 0.1);
         let v_posed = rng.vec(batch * verts * 3, 0.1);
-        let mut weights = vec![0.0f32; verts * 16];
-        for v in 0..verts {
-            // Sparse like real skinning weights: about a third of the joints, at least one.
-            let raw: Vec<f32> = (0..16)
-                .map(|j| {
-                    if j == v % 16 || rng.uniform() > 0.3 {
-                        rng.uniform().abs() + 0.01
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            let s: f32 = raw.iter().sum();
-            for j in 0..16 {
-                weights[v * 16 + j] = raw[j] / s;
-            }
-        }
+        // Sparse like real skinning weights: about a third of the joints, at least one.
+        let weights = sparse_weights(&mut rng, verts, 0.3);
         let transl = rng.vec(batch * 3, 0.5);
         let rot: Vec<f32> = rot64.iter().map(|&x| x as f32).collect();
         let (tr, tj, tv, tw, tt) = (

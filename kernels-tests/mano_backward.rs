@@ -32,33 +32,12 @@ fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
 }
 
-/// Sparse skinning weights like MANO's: a few joints per vertex, rows summing to one.
-fn sparse_weights(rng: &mut Rng, verts: usize) -> Vec<f32> {
-    let mut w = vec![0.0f32; verts * 16];
-    for v in 0..verts {
-        let raw: Vec<f32> = (0..16)
-            .map(|j| {
-                if j == v % 16 || rng.uniform() > 0.6 {
-                    rng.uniform().abs() + 0.01
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let s: f32 = raw.iter().sum();
-        for j in 0..16 {
-            w[v * 16 + j] = raw[j] / s;
-        }
-    }
-    w
-}
-
 #[test]
 fn backward_kernels_match_twins() {
     let mut rng = Rng::new(150);
     for &(batch, verts) in &[(1usize, 5usize), (7, 33), (3, 257)] {
         let t = topo(verts);
-        let weights = sparse_weights(&mut rng, verts);
+        let weights = sparse_weights(&mut rng, verts, 0.6);
         let gv = rng.vec(batch * verts * 3, 1.0);
         let v_posed = rng.vec(batch * verts * 3, 0.1);
         let a = rng.vec(batch * 192, 1.0);

@@ -186,19 +186,8 @@ impl ManoLayer {
     ) -> Result<ManoOutputs> {
         let t = &self.topology;
         let (go_n, hp_n) = pose.sizes();
-        let want = |v: Value, n: usize, what: &str, plan: &PlanBuilder| -> Result<()> {
-            let got: usize = plan.shape(v).iter().product();
-            if got != batch * n {
-                return Err(Error::shape(
-                    format!(
-                        "MANO {what} `{}` for {batch} hand(s), {pose:?}",
-                        plan.name(v)
-                    ),
-                    format!("{} values ([{batch}, {n}])", batch * n),
-                    format!("{:?}", plan.shape(v)),
-                ));
-            }
-            Ok(())
+        let want = |v: Value, n: usize, what: &str, plan: &PlanBuilder| {
+            check_values(plan, v, batch, n, what, pose)
         };
         want(x.betas, NUM_BETAS, "betas", plan)?;
         want(x.global_orient, go_n, "global_orient", plan)?;
@@ -373,17 +362,7 @@ impl ManoLayer {
             (out.hand_pose, hp_n, "∂L/∂hand_pose"),
             (out.transl, 3, "∂L/∂transl"),
         ] {
-            let got: usize = plan.shape(v).iter().product();
-            if got != batch * n {
-                return Err(Error::shape(
-                    format!(
-                        "MANO {what} `{}` for {batch} hand(s), {pose:?}",
-                        plan.name(v)
-                    ),
-                    format!("{} values ([{batch}, {n}])", batch * n),
-                    format!("{:?}", plan.shape(v)),
-                ));
-            }
+            check_values(plan, v, batch, n, what, pose)?;
         }
         let t = &self.topology;
         let da = plan.temp("mano.grad_transforms", &[batch, kb::GRAD_ROWS, 12])?;
@@ -494,6 +473,29 @@ fn copy_rows(
         },
     };
     layout::copy2d(plan, &d, src, dst)
+}
+
+/// `v` must hold [batch, n] values (a MANO input or gradient); the error names it.
+fn check_values(
+    plan: &PlanBuilder,
+    v: Value,
+    batch: usize,
+    n: usize,
+    what: &str,
+    pose: HandPose,
+) -> Result<()> {
+    let got: usize = plan.shape(v).iter().product();
+    if got != batch * n {
+        return Err(Error::shape(
+            format!(
+                "MANO {what} `{}` for {batch} hand(s), {pose:?}",
+                plan.name(v)
+            ),
+            format!("{} values ([{batch}, {n}])", batch * n),
+            format!("{:?}", plan.shape(v)),
+        ));
+    }
+    Ok(())
 }
 
 /// Result of the CPU twin for one hand.
