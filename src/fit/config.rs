@@ -102,7 +102,7 @@ impl Default for FitConfig {
                 hand_mask: 1.0,
                 hand_centroid: 0.002,
                 hand_penetration: 10.0,
-                hand_regulariser: 0.05,
+                hand_regulariser: 0.3,
                 hand_contact: 10.0,
             },
             initialisations: 8,
