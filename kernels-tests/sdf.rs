@@ -269,3 +269,57 @@ fn metrics_measure_penetration_from_posed_meshes() {
             .is_err()
     );
 }
+
+#[test]
+fn more_than_65535_faces_are_all_visited() {
+    // llvmpipe ends loops after 65535 iterations without an error: 70000 tiny faces far away,
+    // then the unit cube's faces, must still put a point inside the cube.
+    let (cv, cf) = cube();
+    let mut verts: Vec<f32> = vec![10.0, 10.0, 10.0, 10.001, 10.0, 10.0, 10.0, 10.001, 10.0];
+    let base = 3u32;
+    verts.extend(cv.iter());
+    let mut faces = vec![[0u32, 1, 2]; 70_000];
+    faces.extend(cf.iter().map(|f| f.map(|v| v + base)));
+    let q = [0.5f32, 0.4, 0.3];
+    let want = cpu::signed_distance(q, &verts, &faces);
+    assert!(want[0] > 0.29, "twin: {want:?}");
+    let t = [
+        upload("q", &[1, 3], &q),
+        upload("v", &[verts.len() / 3, 3], &verts),
+        upload(
+            "f",
+            &[faces.len(), 3],
+            &sdf::face_words(&faces, verts.len() / 3).unwrap(),
+        ),
+    ];
+    let out = poisoned("out", &[1, 4]);
+    let mut plan = hopgpu::PlanBuilder::new(gpu());
+    let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+    let o = plan.external(&out);
+    sdf::signed_distance(&mut plan, v[0], v[1], v[2], o).unwrap();
+    plan.build().unwrap().run(gpu()).unwrap();
+    let got = gpu().download(&out).unwrap();
+    let want32: Vec<f32> = want.iter().map(|&x| x as f32).collect();
+    assert_close("signed distance past 65535 faces", &got, &want32, 1e-4);
+    // Past what one invocation can visit on a CPU adapter: an error naming the mesh, not a
+    // silently wrong distance.
+    if gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        let many = vec![[0u32, 1, 2]; sdf::CPU_MAX_FACES + 1];
+        let tf = upload(
+            "big mesh",
+            &[many.len(), 3],
+            &sdf::face_words(&many, 3).unwrap(),
+        );
+        let mut plan = hopgpu::PlanBuilder::new(gpu());
+        let (a, b, c, o) = (
+            plan.external(&t[0]),
+            plan.external(&t[1]),
+            plan.external(&tf),
+            plan.external(&out),
+        );
+        let e = sdf::signed_distance(&mut plan, a, b, c, o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("big mesh") && e.contains("262141"), "{e}");
+    }
+}

@@ -65,27 +65,47 @@ fn solid_angle(q: vec3<f32>, a0: vec3<f32>, b0: vec3<f32>, c0: vec3<f32>) -> f32
     return 2.0 * atan2(num, den);
 }
 
+// Running nearest point and solid angle over the faces seen so far.
+struct Nearest {
+    best: f32,
+    best_c: vec3<f32>,
+    omega: f32,
+}
+
+fn visit(q: vec3<f32>, f: u32, acc: ptr<function, Nearest>) {
+    let a = vert(faces[3u * f]);
+    let b = vert(faces[3u * f + 1u]);
+    let c = vert(faces[3u * f + 2u]);
+    (*acc).omega += solid_angle(q, a, b, c);
+    let cp = closest_on_triangle(q, a, b, c);
+    let d = dot(q - cp, q - cp);
+    if (d < (*acc).best) {
+        (*acc).best = d;
+        (*acc).best_c = cp;
+    }
+}
+
 @compute @workgroup_size(64)
 fn signed_distance(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
     let i = (wg.y * nwg.x + wg.x) * 64u + lid;
     if (i >= p.points) { return; }
     let q = vec3<f32>(pts[3u * i], pts[3u * i + 1u], pts[3u * i + 2u]);
-    var best = 3.402823e38;
-    var best_c = q;
-    var omega = 0.0;
-    for (var f = 0u; f < p.faces; f++) {
-        let a = vert(faces[3u * f]);
-        let b = vert(faces[3u * f + 1u]);
-        let c = vert(faces[3u * f + 2u]);
-        omega += solid_angle(q, a, b, c);
-        let cp = closest_on_triangle(q, a, b, c);
-        let d = dot(q - cp, q - cp);
-        if (d < best) {
-            best = d;
-            best_c = cp;
-        }
+    // Four faces per iteration: llvmpipe silently ends a loop after 65535 iterations (measured:
+    // splitting the loop into nested chunks does not help); the host refuses meshes beyond
+    // 4 × 65535 faces on CPU adapters.
+    var acc = Nearest(3.402823e38, q, 0.0);
+    let quads = p.faces / 4u;
+    for (var k = 0u; k < quads; k++) {
+        visit(q, 4u * k, &acc);
+        visit(q, 4u * k + 1u, &acc);
+        visit(q, 4u * k + 2u, &acc);
+        visit(q, 4u * k + 3u, &acc);
     }
+    for (var f = 4u * quads; f < p.faces; f++) { visit(q, f, &acc); }
+    let omega = acc.omega;
+    let best = acc.best;
+    let best_c = acc.best_c;
     let inside = omega / (4.0 * 3.14159265358979) > 0.5;
     let s = select(-1.0, 1.0, inside);
     let dist = sqrt(best);

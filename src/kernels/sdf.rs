@@ -92,6 +92,14 @@ pub fn signed_distance(
         ));
     }
     check_numel(plan, out, "signed distances", n / 3 * 4)?;
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu && f / 3 > CPU_MAX_FACES {
+        return Err(Error::Invalid(format!(
+            "signed distance: mesh `{}` has {} faces, over the {CPU_MAX_FACES} a CPU adapter \
+             (lavapipe) can loop over in one invocation; decimate it or use a GPU",
+            plan.name(faces),
+            f / 3
+        )));
+    }
     let p = words(&[
         check_u32("points", n / 3)?,
         check_u32("faces", f / 3)?,
@@ -101,6 +109,10 @@ pub fn signed_distance(
     let g = grid(plan, n / 3, 64)?;
     plan.dispatch(&SPEC, &[], &p, &[out, points, vertices, faces], g)
 }
+
+/// Faces one invocation can visit on a CPU adapter: llvmpipe ends a loop after 65535
+/// iterations without an error, and the kernel visits four faces per iteration.
+pub const CPU_MAX_FACES: usize = 4 * 65535;
 
 /// CPU twins (f64).
 pub mod cpu {
