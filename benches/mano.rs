@@ -7,7 +7,8 @@
 use std::time::Instant;
 
 use hopgpu::gpu::Plan;
-use hopgpu::hand::{synthetic_hand, HandPose, ManoInputs, ManoLayer, Side};
+use hopgpu::hand::{synthetic_hand, HandPose, ManoInputs, ManoLayer, ManoOutputs, Side};
+use hopgpu::Tensor;
 use hopgpu::{Gpu, PlanBuilder};
 
 fn main() -> hopgpu::Result<()> {
@@ -32,36 +33,11 @@ fn main() -> hopgpu::Result<()> {
             gpu.upload("transl", &[batch, 3], &vec![0.0; batch * 3])?,
         ];
         let mut plan = PlanBuilder::new(&gpu);
-        let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
-        let out = layer.forward(
-            &mut plan,
-            HandPose::AxisAngle,
-            false,
-            batch,
-            &ManoInputs {
-                betas: v[0],
-                global_orient: v[1],
-                hand_pose: v[2],
-                transl: v[3],
-            },
-        )?;
+        let out = forward(&layer, &mut plan, &t, batch)?;
         plan.keep(out.vertices);
         let plan = plan.build()?;
         let iters = if quick { 3 } else { 20 };
-        let (p50, p95) = time(&gpu, &plan, iters)?;
-        if let Some(profile) = plan.last_profile() {
-            eprintln!(
-                "batch {batch}, GPU time per kernel (HOPGPU_PROFILE=1):\n{}",
-                profile.table()
-            );
-        }
-        println!(
-            "mano_forward_batch{batch} {:.0} hands/s (p50 {:.3} ms, p95 {:.3} ms, {} dispatches)",
-            batch as f64 / p50,
-            p50 * 1e3,
-            p95 * 1e3,
-            plan.dispatch_count()
-        );
+        report(&gpu, &plan, iters, batch, "mano_forward")?;
         // Forward + backward (∂L/∂vertices and ∂L/∂joints given) in one plan, one submit.
         let gv: Vec<f32> = (0..batch * 778 * 3)
             .map(|i| ((i * 13) % 17) as f32 * 0.1 - 0.8)
@@ -71,20 +47,8 @@ fn main() -> hopgpu::Result<()> {
             gpu.upload("∂L/∂joints", &[batch, 16, 3], &vec![0.1; batch * 48])?,
         ];
         let mut plan = PlanBuilder::new(&gpu);
-        let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
         let (gvv, gjv) = (plan.external(&g_in[0]), plan.external(&g_in[1]));
-        let out = layer.forward(
-            &mut plan,
-            HandPose::AxisAngle,
-            false,
-            batch,
-            &ManoInputs {
-                betas: v[0],
-                global_orient: v[1],
-                hand_pose: v[2],
-                transl: v[3],
-            },
-        )?;
+        let out = forward(&layer, &mut plan, &t, batch)?;
         let grads = layer.backward(&mut plan, batch, &out, gvv, Some(gjv))?;
         for x in [
             out.vertices,
@@ -95,21 +59,50 @@ fn main() -> hopgpu::Result<()> {
             plan.keep(x);
         }
         let plan = plan.build()?;
-        let (p50, p95) = time(&gpu, &plan, iters)?;
-        if let Some(profile) = plan.last_profile() {
-            eprintln!(
-                "batch {batch}, forward + backward, GPU time per kernel:\n{}",
-                profile.table()
-            );
-        }
-        println!(
-            "mano_forward_backward_batch{batch} {:.0} hands/s (p50 {:.3} ms, p95 {:.3} ms, {} dispatches)",
-            batch as f64 / p50,
-            p50 * 1e3,
-            p95 * 1e3,
-            plan.dispatch_count()
+        report(&gpu, &plan, iters, batch, "mano_forward_backward")?;
+    }
+    Ok(())
+}
+
+/// The axis-angle forward of `batch` hands from the input tensors (betas, orient, pose, transl).
+fn forward(
+    layer: &ManoLayer,
+    plan: &mut PlanBuilder,
+    t: &[Tensor; 4],
+    batch: usize,
+) -> hopgpu::Result<ManoOutputs> {
+    let v: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
+    layer.forward(
+        plan,
+        HandPose::AxisAngle,
+        false,
+        batch,
+        &ManoInputs {
+            betas: v[0],
+            global_orient: v[1],
+            hand_pose: v[2],
+            transl: v[3],
+        },
+    )
+}
+
+/// Times `plan` and prints its `name_batchB hands/s` line (and the per-kernel table when
+/// profiling).
+fn report(gpu: &Gpu, plan: &Plan, iters: usize, batch: usize, name: &str) -> hopgpu::Result<()> {
+    let (p50, p95) = time(gpu, plan, iters)?;
+    if let Some(profile) = plan.last_profile() {
+        eprintln!(
+            "{name}, batch {batch}, GPU time per kernel:\n{}",
+            profile.table()
         );
     }
+    println!(
+        "{name}_batch{batch} {:.0} hands/s (p50 {:.3} ms, p95 {:.3} ms, {} dispatches)",
+        batch as f64 / p50,
+        p50 * 1e3,
+        p95 * 1e3,
+        plan.dispatch_count()
+    );
     Ok(())
 }
 
