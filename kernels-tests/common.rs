@@ -13,6 +13,15 @@ pub fn gpu() -> &'static Gpu {
     })
 }
 
+/// The golden-case directory: `HOPGPU_GOLDEN_DIR` when set, else the cases committed in
+/// `kernels-tests/golden/` (see its README).
+pub fn golden_dir() -> std::path::PathBuf {
+    match std::env::var("HOPGPU_GOLDEN_DIR") {
+        Ok(d) if !d.is_empty() => std::path::PathBuf::from(d),
+        _ => std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("kernels-tests/golden"),
+    }
+}
+
 /// xorshift64* — deterministic, dependency-free.
 pub struct Rng(u64);
 

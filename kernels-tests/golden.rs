@@ -1,20 +1,13 @@
-//! The golden-case runner: every `*.safetensors` case in `../shared/golden` (or
+//! The golden-case runner: every `*.safetensors` case in `kernels-tests/golden/` (or
 //! `HOPGPU_GOLDEN_DIR`) of a supported kind must reproduce the reference framework within the
 //! case's tolerance; unsupported kinds are listed as skipped. One line per case:
 //! `file  kind  pass|skip|FAIL  errors…` (see them with `cargo test --release golden -- --nocapture`).
 
 use std::path::PathBuf;
 
-use crate::common::{gpu, rel_err};
+use crate::common::{golden_dir, gpu, rel_err};
 use hopgpu::nn::{DecoderConfig, Loader, TransformerDecoder, WeightStore};
 use hopgpu::PlanBuilder;
-
-fn golden_dir() -> PathBuf {
-    match std::env::var("HOPGPU_GOLDEN_DIR") {
-        Ok(d) if !d.is_empty() => PathBuf::from(d),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/golden"),
-    }
-}
 
 /// Measured errors of one case, `(what, relative error)`; `None` when the kind is unsupported.
 type Outcome = Option<Result<Vec<(String, f64)>, String>>;

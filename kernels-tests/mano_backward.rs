@@ -308,10 +308,7 @@ fn layer_backward_matches_twin() {
 }
 
 fn golden_model() -> (ManoModel, Case) {
-    let dir = match std::env::var("HOPGPU_GOLDEN_DIR") {
-        Ok(d) if !d.is_empty() => std::path::PathBuf::from(d),
-        _ => std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/golden"),
-    };
+    let dir = crate::common::golden_dir();
     let store = hopgpu::nn::WeightStore::open(dir.join("mano_full_flat.safetensors")).unwrap();
     let m = ManoModel::from_store(&store, "weights.", Side::Right).unwrap();
     let get = |n: &str| store.f32(&format!("input.{n}"), None).unwrap();
