@@ -38,6 +38,56 @@ impl std::fmt::Debug for Gpu {
     }
 }
 
+/// The instance for a compute-only device.
+///
+/// On Linux, wgpu enables every window-system surface extension the Vulkan loader offers. With
+/// `VK_KHR_wayland_surface` or `VK_KHR_xcb_surface` enabled, Mesa's device-select layer (installed
+/// with lavapipe) connects to the Wayland and X servers on every adapter enumeration, and
+/// libwayland prints `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` on a
+/// headless machine. hopgpu never presents to a window, so on Linux the Vulkan instance is
+/// created without those extensions; other backends (`WGPU_BACKEND=gl`) take wgpu's own path.
+fn compute_instance(desc: wgpu::InstanceDescriptor) -> wgpu::Instance {
+    #[cfg(all(unix, not(target_os = "macos"), not(target_os = "android")))]
+    if desc.backends.contains(wgpu::Backends::VULKAN) && !desc.backends.contains(wgpu::Backends::GL) {
+        if let Some(instance) = vulkan_without_window_system(&desc) {
+            return instance;
+        }
+    }
+    wgpu::Instance::new(desc)
+}
+
+/// A Vulkan-only instance with the window-system surface extensions left out; `None` when the
+/// Vulkan loader is missing or refuses (the caller then reports the usual "no adapter" error).
+#[cfg(all(unix, not(target_os = "macos"), not(target_os = "android")))]
+fn vulkan_without_window_system(desc: &wgpu::InstanceDescriptor) -> Option<wgpu::Instance> {
+    use wgpu::hal::vulkan;
+    const WINDOW_SYSTEM: [&std::ffi::CStr; 3] = [
+        c"VK_KHR_xlib_surface",
+        c"VK_KHR_xcb_surface",
+        c"VK_KHR_wayland_surface",
+    ];
+    let hal_desc = wgpu::hal::InstanceDescriptor {
+        name: "hopgpu",
+        flags: desc.flags,
+        memory_budget_thresholds: desc.memory_budget_thresholds,
+        backend_options: desc.backend_options.clone(),
+        telemetry: None,
+        display: None,
+    };
+    let drop_window_system: Box<vulkan::CreateInstanceCallback> = Box::new(|args| {
+        args.extensions.retain(|e| !WINDOW_SYSTEM.contains(e));
+    });
+    // SAFETY: `init_with_callback` asks that no extension be removed because wgpu assumes that
+    // an available extension is enabled. In wgpu-hal 30 the only users of these three are
+    // `create_surface_from_{xlib,xcb,wayland}`, and each first checks the instance's enabled
+    // list (which is the list after this callback) and returns an error when it is absent;
+    // hopgpu creates no surfaces. `from_hal` takes ownership of a valid instance.
+    unsafe {
+        let hal = vulkan::Instance::init_with_callback(&hal_desc, Some(drop_window_system)).ok()?;
+        Some(wgpu::Instance::from_hal::<wgpu::hal::api::Vulkan>(hal))
+    }
+}
+
 impl Gpu {
     /// Opens a device on the best adapter.
     ///
@@ -67,7 +117,7 @@ impl Gpu {
         if let Some(b) = backends {
             desc.backends = b;
         }
-        let instance = wgpu::Instance::new(desc);
+        let instance = compute_instance(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         let adapter = match name {
             Some(want) => {
