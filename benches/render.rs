@@ -150,7 +150,7 @@ fn soft_plan(
     backward: bool,
     iters: usize,
 ) -> hopgpu::Result<f64> {
-    use hopgpu::kernels::soft;
+    use hopgpu::kernels::{soft, soft_grad};
     let nv = verts.len() / 3 / batch;
     let (w, h) = (s.width, s.height);
     let (start, corners) = soft::vertex_corners(faces, nv);
@@ -169,7 +169,7 @@ fn soft_plan(
     plan.keep(alpha);
     if backward {
         let grad = plan.temp("grad", &[batch, nv, 3])?;
-        soft::soft_backward_batch(&mut plan, &fwd, v[2], v[3], v[4], grad)?;
+        soft_grad::soft_backward_batch(&mut plan, &fwd, v[2], v[3], v[4], grad)?;
         plan.keep(grad);
     }
     let plan = plan.build()?;

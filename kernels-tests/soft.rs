@@ -2,7 +2,7 @@
 //! see soft_bin.rs), soft (forward, hard mask) and soft_grad (backward) — against the f64 twins.
 
 use crate::common::*;
-use hopgpu::kernels::{sdf, soft};
+use hopgpu::kernels::{sdf, soft, soft_grad};
 use hopgpu::render::soft::{cpu, SoftSettings};
 
 /// A small closed mesh (an octahedron) 0.5 m in front of the camera.
@@ -138,7 +138,7 @@ pub fn gpu_backward(s: &SoftSettings, v: &[f32], f: &[[u32; 3]], g: &[f32]) -> V
     let out = poisoned("grad", &[nv, 3]);
     run_one(&out, |p, o| {
         let x: Vec<_> = t.iter().map(|x| p.external(x)).collect();
-        soft::soft_backward(p, &s.kernel_params(), x[0], x[1], x[2], x[3], x[4], o)
+        soft_grad::soft_backward(p, &s.kernel_params(), x[0], x[1], x[2], x[3], x[4], o)
     })
 }
 
@@ -167,7 +167,7 @@ fn gpu_batch(
     let x: Vec<_> = t.iter().map(|x| plan.external(x)).collect();
     let (a, gr) = (plan.external(&alpha), plan.external(&grad));
     let fwd = soft::soft_silhouette_batch(&mut plan, kp, batch, x[0], x[1], a).unwrap();
-    soft::soft_backward_batch(&mut plan, &fwd, x[2], x[3], x[4], gr).unwrap();
+    soft_grad::soft_backward_batch(&mut plan, &fwd, x[2], x[3], x[4], gr).unwrap();
     plan.build().unwrap().run(gp).unwrap();
     (gp.download(&alpha).unwrap(), gp.download(&grad).unwrap())
 }
@@ -474,7 +474,7 @@ fn plans_fit_the_binding_limits_at_1080p_and_say_when_not() {
         let g = plan.temp("g", &[batch, 1080, 1920])?;
         let grad = plan.temp("grad", &[batch, nv, 3])?;
         let fwd = soft::soft_silhouette_batch(&mut plan, &s, batch, x[0], x[1], alpha)?;
-        soft::soft_backward_batch(&mut plan, &fwd, x[2], x[3], g, grad)?;
+        soft_grad::soft_backward_batch(&mut plan, &fwd, x[2], x[3], g, grad)?;
         plan.build().map(|_| ())
     };
     record(1).expect("forward + backward at 1920×1080 fits one binding per tensor");

@@ -14,7 +14,7 @@ use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::{HandPose, ManoInputs, ManoLayer};
 use crate::kernels::contact::{self, CsrTensors};
 use crate::kernels::layout::{self, CopyDesc};
-use crate::kernels::{elementwise, mask_loss, optim, prior, sdf, sdf_grid, soft};
+use crate::kernels::{elementwise, mask_loss, optim, prior, sdf, sdf_grid, soft, soft_grad};
 
 /// Numbers in a loss row.
 pub const SLOTS: usize = 6;
@@ -169,7 +169,7 @@ impl HandStage {
             (SLOTS, 1),
         )?;
         let g_sil = plan.temp("∂L/∂hand_vertices (silhouette)", &[1, nv, 3])?;
-        soft::soft_backward_batch(plan, &fwd, start, corners, g_alpha, g_sil)?;
+        soft_grad::soft_backward_batch(plan, &fwd, start, corners, g_alpha, g_sil)?;
         let nc = self.map.rows;
         let hc = plan.temp("hand.contact_points", &[1, nc, 3])?;
         contact::sparse_gather(plan, 1, &self.map, out.vertices, hc)?;

@@ -10,7 +10,7 @@ use super::problem::{Problem, OBJECT_PARAMS};
 use crate::error::Result;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::kernels::layout::{self, CopyDesc};
-use crate::kernels::{contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft};
+use crate::kernels::{contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad};
 
 /// Numbers per hypothesis in a loss row.
 pub const SLOTS: usize = 6;
@@ -239,7 +239,7 @@ impl ObjectStage {
             (SLOTS, 1),
         )?;
         let g_sil = plan.temp("∂L/∂vertices (silhouette)", &[b, nv, 3])?;
-        soft::soft_backward_batch(plan, &fwd, x.csr_start, x.corners, g_alpha, g_sil)?;
+        soft_grad::soft_backward_batch(plan, &fwd, x.csr_start, x.corners, g_alpha, g_sil)?;
         let g_pen = plan.temp("∂L/∂vertices (penetration)", &[b, nv, 3])?;
         sdf_grid::penetration(
             plan,

@@ -33,6 +33,7 @@ pub mod sdf;
 pub mod sdf_grid;
 pub mod soft;
 pub mod soft_bin;
+pub mod soft_common;
 pub mod soft_grad;
 pub mod softmax;
 pub mod subdivide;
@@ -65,7 +66,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
     ("soft_bin", soft_bin::SOURCE),
-    ("soft_common", soft::COMMON_SOURCE),
+    ("soft_common", soft_common::COMMON_SOURCE),
     ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),

@@ -1,21 +1,18 @@
 //! Soft silhouette on the GPU (PyTorch3D semantics; settings and units in `render::soft`): the
 //! forward over screen-tile face lists ([`super::soft_bin`]), for B meshes that share one face
 //! list in one dispatch per pass, and the hard mask over the same binning. The backward is in
-//! [`super::soft_grad`] (re-exported here).
+//! [`super::soft_grad`]; the parameter block they share is in [`super::soft_common`].
 //!
 //! Shaders: `soft_common.wgsl` is a prelude (parameter block, face records, the candidate
 //! test) put in front of `soft_bin.wgsl`, `soft.wgsl` and `soft_grad.wgsl`, so the three
 //! families share one candidate test.
 
-pub use super::soft_grad::{soft_backward, soft_backward_batch};
+pub use super::soft_common::SoftParams;
 
 use super::soft_bin::{bin_faces, Bins};
-use super::{check_f32, check_numel, check_u32, numel, words};
+use super::{check_f32, check_numel, check_u32};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
-
-/// `shaders/soft_common.wgsl`, the prelude of the soft families (no entry points).
-pub const COMMON_SOURCE: &str = include_str!("../../shaders/soft_common.wgsl");
 
 /// `shaders/soft.wgsl` behind the prelude.
 pub const SOURCE: &str = concat!(
@@ -52,25 +49,6 @@ const HARD: KernelSpec = KernelSpec {
 
 /// The largest `faces_per_pixel` the kernels take (soft_select's buffer holds twice as many).
 pub const MAX_FACES_PER_PIXEL: usize = 128;
-
-/// The camera and rasteriser constants the kernels read.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SoftParams {
-    pub width: usize,
-    pub height: usize,
-    pub faces_per_pixel: usize,
-    /// fx, fy, cx, cy in pixels.
-    pub k: [f32; 4],
-    /// NDC units per pixel, 2 / min(H, W).
-    pub scale: f32,
-    /// σ and blur radius in squared NDC units.
-    pub sigma: f32,
-    pub blur: f32,
-    /// Entries per mesh in the screen-tile face lists; `None` for
-    /// [`super::soft_bin::default_capacity`]. Tiles whose list does not fit are searched over
-    /// all faces (slower, same result).
-    pub bin_capacity: Option<usize>,
-}
 
 /// What the backward of a forward needs: the forward's inputs, its projected faces and its
 /// per-pixel state.
@@ -249,46 +227,3 @@ fn tile_grid(plan: &PlanBuilder, bins: &Bins, lanes: usize) -> Result<[u32; 3]> 
     Ok(g)
 }
 
-/// The parameter block of every soft entry point (`Params` in soft_common.wgsl).
-pub(crate) fn params(
-    s: &SoftParams,
-    batch: usize,
-    faces: usize,
-    verts: usize,
-    tiles: [usize; 2],
-    capacity: usize,
-) -> Result<Vec<u8>> {
-    let b = |x: f32| x.to_bits();
-    Ok(words(&[
-        check_u32("width", s.width)?,
-        check_u32("height", s.height)?,
-        check_u32("faces", faces)?,
-        check_u32("faces per pixel", s.faces_per_pixel)?,
-        b(s.k[0]),
-        b(s.k[1]),
-        b(s.k[2]),
-        b(s.k[3]),
-        b(s.scale),
-        b(s.sigma),
-        b(s.blur),
-        check_u32("vertices", verts)?,
-        check_u32("tile columns", tiles[0])?,
-        check_u32("tile rows", tiles[1])?,
-        check_u32("list capacity", capacity)?,
-        check_u32("batch", batch)?,
-    ]))
-}
-
-/// Vertices per mesh of `vertices` [B, V, 3], checked.
-pub(crate) fn verts_per_mesh(plan: &PlanBuilder, vertices: Value, batch: usize) -> Result<usize> {
-    check_f32(plan, vertices, "vertices")?;
-    let n = numel(plan, vertices);
-    if batch == 0 || n % (3 * batch) != 0 || n == 0 {
-        return Err(Error::shape(
-            format!("vertices `{}`", plan.name(vertices)),
-            format!("[{batch}, V, 3]"),
-            format!("{:?}", plan.shape(vertices)),
-        ));
-    }
-    Ok(n / (3 * batch))
-}

@@ -8,7 +8,7 @@
 //! order and every tile from the first whose list would end past the capacity is marked
 //! `u32::MAX` and searched over all F faces by the rasteriser: overflow costs time, never faces.
 
-use super::soft::{params, verts_per_mesh, SoftParams};
+use super::soft_common::{params, verts_per_mesh, SoftParams};
 use super::{check_u32, numel};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};

@@ -3,7 +3,8 @@
 //! float atomics) in two passes — per face over the pixels of its candidate box, then per
 //! vertex over its corners.
 
-use super::soft::{params, soft_silhouette_batch, verts_per_mesh, SoftForward, SoftParams};
+use super::soft::{soft_silhouette_batch, SoftForward};
+use super::soft_common::{params, verts_per_mesh, SoftParams};
 use super::soft_bin::tiles;
 use super::{check_numel, check_u32, numel};
 use crate::error::Result;
