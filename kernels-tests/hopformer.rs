@@ -247,3 +247,59 @@ fn a_hub_dinov2_file_becomes_the_object_backbone_after_checking_every_tensor() {
         "{e}"
     );
 }
+
+#[test]
+fn hostile_config_numbers_are_refused_by_field_before_anything_is_allocated() {
+    // Each mutation of the tiny config must be refused by `validate`, naming the field; these
+    // are the numbers that crashed or aborted loading before (division by zero, 1e9 layers,
+    // a 2⁴⁰ width, an object input whose square overflows).
+    use hopgpu::hand::{synthetic_hand, Side};
+    use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+    let pool = hopgpu::object::TemplatePool::procedural().unwrap();
+    type Edit = fn(&mut HopformerConfig);
+    let cases: [(&str, Edit); 9] = [
+        ("object_backbone.patch_size", |c| {
+            c.object_backbone.patch_size = 0
+        }),
+        ("object_backbone.num_hidden_layers", |c| {
+            c.object_backbone.num_hidden_layers = 1_000_000_000
+        }),
+        ("object_backbone.hidden_size", |c| {
+            c.object_backbone.hidden_size = 1 << 40
+        }),
+        ("object_input", |c| c.object_input = usize::MAX / 2),
+        ("hand_backbone.heads", |c| c.hand_backbone.heads = 0),
+        ("hand_backbone.mlp_ratio", |c| {
+            c.hand_backbone.mlp_ratio = f64::NAN
+        }),
+        ("head.layers", |c| c.head.layers = 1 << 20),
+        ("focal_length", |c| c.focal_length = f32::INFINITY),
+        ("head.activation", |c| c.head.activation = "tanh".into()),
+    ];
+    for (field, edit) in cases {
+        let mut c = HopformerConfig::tiny();
+        edit(&mut c);
+        let msg = match c.validate() {
+            Ok(()) => panic!("{field}: accepted"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            msg.contains(field),
+            "{field}: message does not name it: {msg}"
+        );
+        // The same config through the checkpoint path: an error, not a panic or an abort.
+        let json = serde_json::to_string(&c).unwrap();
+        let meta = std::collections::HashMap::from([("config".to_string(), json)]);
+        let bytes = safetensors::serialize(
+            Vec::<(String, safetensors::tensor::TensorView)>::new(),
+            Some(meta),
+        )
+        .unwrap();
+        let store = WeightStore::from_bytes("hostile config", &bytes).unwrap();
+        let (right, left) = (synthetic_hand(Side::Right), synthetic_hand(Side::Left));
+        let loaded = Hopformer::load(gpu(), &store, None, [&right, &left], &pool);
+        assert!(loaded.is_err(), "{field}: loaded");
+    }
+    HopformerConfig::tiny().validate().unwrap();
+    HopformerConfig::full().validate().unwrap();
+}

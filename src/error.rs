@@ -108,3 +108,76 @@ impl Error {
         }
     }
 }
+
+/// Collects the problems of a configuration, one per bad field, so that every one is reported
+/// at once and before anything is allocated from the numbers.
+///
+/// Bounds are generous (several times the largest published model) but finite, so that a
+/// corrupt or hostile number (a layer count of 1e9, a width of 2⁴⁰) is refused by name instead
+/// of becoming an allocation abort or an overflow.
+#[derive(Debug)]
+pub(crate) struct FieldCheck {
+    scope: String,
+    problems: Vec<String>,
+}
+
+impl FieldCheck {
+    /// A check of the config called `scope` in the messages (e.g. "HOPformer config `tiny`").
+    pub(crate) fn new(scope: impl Into<String>) -> FieldCheck {
+        FieldCheck {
+            scope: scope.into(),
+            problems: Vec::new(),
+        }
+    }
+
+    /// `field` must lie in `lo..=hi`.
+    pub(crate) fn count(&mut self, field: &str, value: usize, lo: usize, hi: usize) -> &mut Self {
+        if value < lo || value > hi {
+            self.problems
+                .push(format!("{field} = {value} is outside {lo}..={hi}"));
+        }
+        self
+    }
+
+    /// `field` must be finite and lie in `lo..=hi`.
+    pub(crate) fn real(&mut self, field: &str, value: f64, lo: f64, hi: f64) -> &mut Self {
+        if !(value.is_finite() && value >= lo && value <= hi) {
+            self.problems
+                .push(format!("{field} = {value} is outside [{lo:e}, {hi:e}]"));
+        }
+        self
+    }
+
+    /// `ok` must hold; `msg` says what is wrong otherwise.
+    pub(crate) fn require(&mut self, ok: bool, msg: impl FnOnce() -> String) -> &mut Self {
+        if !ok {
+            self.problems.push(msg());
+        }
+        self
+    }
+
+    /// Whether nothing was found so far (later checks may rely on the fields being in range).
+    pub(crate) fn ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+
+    /// Merges the problems of a sub-config's check, prefixing its fields with `prefix`.
+    pub(crate) fn absorb(&mut self, prefix: &str, other: FieldCheck) -> &mut Self {
+        self.problems
+            .extend(other.problems.into_iter().map(|p| format!("{prefix}{p}")));
+        self
+    }
+
+    /// `Error::Invalid` listing every problem, or `Ok`.
+    pub(crate) fn finish(self) -> Result<()> {
+        if self.problems.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Invalid(format!(
+                "{}: {}",
+                self.scope,
+                self.problems.join("; ")
+            )))
+        }
+    }
+}

@@ -10,7 +10,9 @@ use super::problem::{Problem, OBJECT_PARAMS};
 use crate::error::Result;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::kernels::layout::{self, CopyDesc};
-use crate::kernels::{contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad};
+use crate::kernels::{
+    contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad,
+};
 
 /// Numbers per hypothesis in a loss row.
 pub const SLOTS: usize = 6;

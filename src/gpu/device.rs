@@ -48,7 +48,8 @@ impl std::fmt::Debug for Gpu {
 /// created without those extensions; other backends (`WGPU_BACKEND=gl`) take wgpu's own path.
 fn compute_instance(desc: wgpu::InstanceDescriptor) -> wgpu::Instance {
     #[cfg(all(unix, not(target_os = "macos"), not(target_os = "android")))]
-    if desc.backends.contains(wgpu::Backends::VULKAN) && !desc.backends.contains(wgpu::Backends::GL) {
+    if desc.backends.contains(wgpu::Backends::VULKAN) && !desc.backends.contains(wgpu::Backends::GL)
+    {
         if let Some(instance) = vulkan_without_window_system(&desc) {
             return instance;
         }

@@ -10,9 +10,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use super::bounds::{MAX_IMAGE_SIDE, MAX_LAYERS, MAX_PATCH, MAX_TOKENS, MAX_WIDTH};
+use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{PlanBuilder, Tensor, Value};
 use crate::kernels::activation::Activation;
+use crate::kernels::attention::MAX_HEAD_DIM;
 use crate::kernels::layout::{self, Block, CopyDesc};
 use crate::kernels::resize::{self, ResizeDesc};
 use crate::kernels::{elementwise, patch_embed};
@@ -142,9 +144,64 @@ impl Dinov2Config {
         v
     }
 
-    /// Patches per side of the checkpoint's position-embedding grid.
+    /// Patches per side of the checkpoint's position-embedding grid (0 for a zero patch size,
+    /// which [`Dinov2Config::validate`] refuses).
     pub fn native_grid(&self) -> usize {
-        self.image_size / self.patch_size
+        self.image_size.checked_div(self.patch_size).unwrap_or(0)
+    }
+
+    /// Checks every number before anything is allocated from it, naming each bad field.
+    pub fn validate(&self) -> Result<()> {
+        self.check().finish()
+    }
+
+    pub(crate) fn check(&self) -> FieldCheck {
+        let mut c = FieldCheck::new("DINOv2 config");
+        c.count("hidden_size", self.hidden_size, 1, MAX_WIDTH)
+            .count("num_hidden_layers", self.num_hidden_layers, 1, MAX_LAYERS)
+            .count(
+                "num_attention_heads",
+                self.num_attention_heads,
+                1,
+                MAX_WIDTH,
+            )
+            .real("mlp_ratio", self.mlp_ratio, 1e-3, 16.0)
+            .count("patch_size", self.patch_size, 1, MAX_PATCH)
+            .count("image_size", self.image_size, 1, MAX_IMAGE_SIDE)
+            .count("num_channels", self.num_channels, 1, 4)
+            .real("layer_norm_eps", self.layer_norm_eps as f64, 1e-12, 1.0)
+            .count("num_register_tokens", self.num_register_tokens, 0, 64)
+            .require(Activation::from_name(&self.hidden_act).is_ok(), || {
+                format!("hidden_act `{}` is not gelu, relu or silu", self.hidden_act)
+            })
+            .require(
+                matches!(self.model_type.as_str(), "dinov2" | "dinov2_with_registers"),
+                || {
+                    format!(
+                        "model_type `{}` is neither dinov2 nor dinov2_with_registers",
+                        self.model_type
+                    )
+                },
+            );
+        if c.ok() {
+            let g = self.native_grid();
+            c.require(
+                self.hidden_size % self.num_attention_heads == 0
+                    && self.hidden_size / self.num_attention_heads <= MAX_HEAD_DIM,
+                || {
+                    format!(
+                        "hidden_size {} must split into num_attention_heads {} heads of at most \
+                         {MAX_HEAD_DIM}",
+                        self.hidden_size, self.num_attention_heads
+                    )
+                },
+            )
+            .require(self.ffn_hidden() >= 1, || {
+                "the MLP has no hidden unit".into()
+            })
+            .count("(image_size / patch_size)²", g * g, 1, MAX_TOKENS);
+        }
+        c
     }
 }
 
@@ -167,17 +224,8 @@ pub struct Dinov2 {
 impl Dinov2 {
     /// Loads the weights under `prefix` (e.g. `""`, or `object_backbone.`).
     pub fn load(l: &mut Loader, prefix: &str, c: &Dinov2Config) -> Result<Dinov2> {
+        c.validate()?;
         let (d, p, ch) = (c.hidden_size, c.patch_size, c.num_channels);
-        if d == 0
-            || p == 0
-            || c.num_attention_heads == 0
-            || d % c.num_attention_heads != 0
-            || c.image_size < p
-        {
-            return Err(Error::Invalid(format!(
-                "DINOv2 config is inconsistent: {c:?}"
-            )));
-        }
         let g = c.native_grid();
         let e = |n: &str| format!("{prefix}embeddings.{n}");
         let patch_weight = l.matrix(&e("patch_embeddings.projection.weight"), &[d, ch, p, p])?;

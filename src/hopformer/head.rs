@@ -18,9 +18,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use super::bounds::{MAX_CLASSES, MAX_LAYERS, MAX_TOKENS, MAX_WIDTH};
+use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{PlanBuilder, Tensor, Value};
 use crate::kernels::activation::Activation;
+use crate::kernels::attention::MAX_HEAD_DIM;
 use crate::kernels::layout::{self, Block, CopyDesc};
 use crate::kernels::matmul::{self, BLayout, MatmulDesc, Strides};
 use crate::nn::{DecoderConfig, LayerNorm, Linear, Loader, Mlp, TransformerDecoder};
@@ -125,15 +127,54 @@ impl HeadConfig {
     }
 }
 
+impl HeadConfig {
+    /// Checks every number before anything is allocated from it, naming each bad field.
+    pub fn validate(&self) -> Result<()> {
+        self.check().finish()
+    }
+
+    pub(crate) fn check(&self) -> FieldCheck {
+        let mut c = FieldCheck::new("HOPformer head config");
+        c.count("object_dim", self.object_dim, 1, MAX_WIDTH)
+            .count("hand_dim", self.hand_dim, 1, MAX_WIDTH)
+            .count("object_tokens", self.object_tokens, 1, MAX_TOKENS)
+            .count("width", self.width, 1, MAX_WIDTH)
+            .count("heads", self.heads, 1, MAX_WIDTH)
+            .count("ffn", self.ffn, 1, 4 * MAX_WIDTH)
+            .count("layers", self.layers, 0, MAX_LAYERS)
+            .count("hand_mlp_hidden", self.hand_mlp_hidden, 1, 4 * MAX_WIDTH)
+            .count(
+                "aggregation_hidden",
+                self.aggregation_hidden.unwrap_or(1),
+                1,
+                MAX_TOKENS,
+            )
+            .count("head_hidden", self.head_hidden, 1, 4 * MAX_WIDTH)
+            .count("num_classes", self.num_classes, 1, MAX_CLASSES)
+            .real("layer_norm_eps", self.layer_norm_eps as f64, 1e-12, 1.0)
+            .require(Activation::from_name(&self.activation).is_ok(), || {
+                format!("activation `{}` is not gelu, relu or silu", self.activation)
+            });
+        if c.ok() {
+            c.require(
+                self.width % self.heads == 0 && self.width / self.heads <= MAX_HEAD_DIM,
+                || {
+                    format!(
+                        "width {} must split into {} heads of at most {MAX_HEAD_DIM}",
+                        self.width, self.heads
+                    )
+                },
+            );
+        }
+        c
+    }
+}
+
 impl HopformerHead {
     /// Loads `{prefix}hand_mlp.`, `w_o.`, `decoder.layers.N.`, `aggregation.fc1.`(/`fc2.`),
     /// `norm.`, `heads.<name>.fc1/fc2.`, `class_head.fc1/fc2.`.
     pub fn load(l: &mut Loader, prefix: &str, c: &HeadConfig) -> Result<HopformerHead> {
-        if c.object_tokens == 0 || c.width == 0 || c.num_classes == 0 {
-            return Err(Error::Invalid(format!(
-                "HOPformer head config is inconsistent: {c:?}"
-            )));
-        }
+        c.validate()?;
         let p = |n: &str| format!("{prefix}{n}");
         let hand_mlp = mlp(l, &p("hand_mlp."), c.hand_dim, c.hand_mlp_hidden, c.width)?;
         let w_o = Linear::load(l, &p("w_o."), c.width, c.object_dim, true)?;

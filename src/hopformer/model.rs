@@ -10,10 +10,11 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::bounds::{MAX_CLASSES, MAX_IMAGE_SIDE, MAX_PARAMETERS};
 use super::dinov2::{Dinov2, Dinov2Config};
 use super::head::{HeadConfig, HeadOutputs, HopformerHead, TOKEN_HEADS};
 use super::wilor::{WilorVit, WilorVitConfig};
-use crate::error::{Error, Result};
+use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::{HandPose, ManoInputs, ManoLayer, ManoModel};
 use crate::kernels::layout::{self, Block, CopyDesc};
@@ -40,51 +41,65 @@ pub struct HopformerConfig {
 }
 
 impl HopformerConfig {
-    /// Checks that the parts fit together; names the mismatch.
+    /// Checks every number of every part, then that the parts fit together, before anything
+    /// is allocated; names every bad field (`object_backbone.patch_size = 0 is outside …`).
     pub fn validate(&self) -> Result<()> {
+        let mut c = FieldCheck::new(format!("HOPformer config `{}`", self.name));
+        c.absorb("object_backbone.", self.object_backbone.check())
+            .absorb("hand_backbone.", self.hand_backbone.check())
+            .absorb("head.", self.head.check())
+            .count("object_input", self.object_input, 1, MAX_IMAGE_SIDE)
+            .real("focal_length", self.focal_length as f64, 1e-3, 1e7)
+            .count("classes", self.classes.len(), 1, MAX_CLASSES);
+        if !c.ok() {
+            return c.finish();
+        }
         let o = &self.object_backbone;
         let grid = self.object_input / o.patch_size;
-        let mut p = Vec::new();
-        if self.head.object_dim != o.hidden_size {
-            p.push(format!(
+        c.require(self.head.object_dim == o.hidden_size, || {
+            format!(
                 "head.object_dim {} ≠ object_backbone.hidden_size {}",
                 self.head.object_dim, o.hidden_size
-            ));
-        }
-        if self.head.object_tokens != grid * grid {
-            p.push(format!(
+            )
+        })
+        .require(self.head.object_tokens == grid * grid, || {
+            format!(
                 "head.object_tokens {} ≠ ({} / {})² = {}",
                 self.head.object_tokens,
                 self.object_input,
                 o.patch_size,
                 grid * grid
-            ));
-        }
-        if self.head.hand_dim != self.hand_backbone.dim {
-            p.push(format!(
+            )
+        })
+        .require(self.head.hand_dim == self.hand_backbone.dim, || {
+            format!(
                 "head.hand_dim {} ≠ hand_backbone.dim {}",
                 self.head.hand_dim, self.hand_backbone.dim
-            ));
-        }
-        if self.head.num_classes != self.classes.len() {
-            p.push(format!(
+            )
+        })
+        .require(self.head.num_classes == self.classes.len(), || {
+            format!(
                 "head.num_classes {} ≠ {} class names",
                 self.head.num_classes,
                 self.classes.len()
-            ));
+            )
+        })
+        .require(self.hand_backbone.img_w <= self.hand_backbone.img_h, || {
+            "hand_backbone.img_w must not exceed img_h (the view is the central columns of a \
+             square crop)"
+                .into()
+        });
+        if c.ok() {
+            // Every field is bounded now, so the sum cannot overflow a u64.
+            let params: u64 = super::weights::tensor_specs(self)
+                .iter()
+                .map(|(_, s)| s.iter().map(|&d| d as u64).product::<u64>())
+                .sum();
+            c.require(params <= MAX_PARAMETERS as u64, || {
+                format!("{params} parameters exceed the limit of {MAX_PARAMETERS}")
+            });
         }
-        if self.hand_backbone.img_w > self.hand_backbone.img_h {
-            p.push("hand_backbone.img_w must not exceed img_h (the view is the central columns of a square crop)".into());
-        }
-        if p.is_empty() {
-            Ok(())
-        } else {
-            Err(Error::Invalid(format!(
-                "HOPformer config `{}`: {}",
-                self.name,
-                p.join("; ")
-            )))
-        }
+        c.finish()
     }
 }
 

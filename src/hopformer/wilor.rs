@@ -23,7 +23,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use super::bounds::{MAX_IMAGE_SIDE, MAX_LAYERS, MAX_PATCH, MAX_TOKENS, MAX_WIDTH};
+use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{PlanBuilder, Tensor, Value};
 use crate::kernels::activation::Activation;
 use crate::kernels::attention::MAX_HEAD_DIM;
@@ -197,25 +198,47 @@ impl WilorVitConfig {
         v
     }
 
-    /// Checks that the numbers describe a model this code can run.
+    /// Checks that the numbers describe a model this code can run, before anything is
+    /// allocated from them; names every bad field.
     pub fn validate(&self) -> Result<()> {
-        let (gh, gw) = self.grid();
-        let bad = self.dim == 0
-            || self.heads == 0
-            || self.dim % self.heads != 0
-            || self.dim / self.heads > MAX_HEAD_DIM
-            || self.patch == 0
-            || gh == 0
-            || gw == 0
-            || self.mlp_hidden() == 0
-            || !(self.eps.is_finite() && self.eps > 0.0);
-        if bad {
-            return Err(Error::Invalid(format!(
-                "WiLoR ViT config is inconsistent (needs dim divisible by heads with head dim \
-                 ≤ {MAX_HEAD_DIM}, a non-empty patch grid, an MLP and eps > 0): {self:?}"
-            )));
+        self.check().finish()
+    }
+
+    pub(crate) fn check(&self) -> FieldCheck {
+        let mut c = FieldCheck::new("WiLoR ViT config");
+        c.count("img_h", self.img_h, 1, MAX_IMAGE_SIDE)
+            .count("img_w", self.img_w, 1, MAX_IMAGE_SIDE)
+            .count("patch", self.patch, 1, MAX_PATCH)
+            .count("padding", self.padding, 0, MAX_PATCH)
+            .count("dim", self.dim, 1, MAX_WIDTH)
+            .count("depth", self.depth, 1, MAX_LAYERS)
+            .count("heads", self.heads, 1, MAX_WIDTH)
+            .real("mlp_ratio", self.mlp_ratio, 1e-3, 16.0)
+            .real("eps", self.eps as f64, 1e-12, 1.0)
+            .count("num_hand_joints", self.num_hand_joints, 1, 64);
+        if c.ok() {
+            let (gh, gw) = self.grid();
+            c.require(
+                self.dim % self.heads == 0 && self.dim / self.heads <= MAX_HEAD_DIM,
+                || {
+                    format!(
+                        "dim {} must split into {} heads of at most {MAX_HEAD_DIM}",
+                        self.dim, self.heads
+                    )
+                },
+            )
+            .require(gh > 0 && gw > 0, || {
+                format!(
+                    "img_h × img_w {} × {} with padding {} gives no {}-pixel patch",
+                    self.img_h, self.img_w, self.padding, self.patch
+                )
+            })
+            .require(self.mlp_hidden() >= 1, || {
+                "the MLP has no hidden unit".into()
+            })
+            .count("sequence length", self.sequence_len(), 1, MAX_TOKENS);
         }
-        Ok(())
+        c
     }
 }
 

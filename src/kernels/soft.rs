@@ -226,4 +226,3 @@ fn tile_grid(plan: &PlanBuilder, bins: &Bins, lanes: usize) -> Result<[u32; 3]> 
     }
     Ok(g)
 }
-

@@ -4,8 +4,8 @@
 //! vertex over its corners.
 
 use super::soft::{soft_silhouette_batch, SoftForward};
-use super::soft_common::{params, verts_per_mesh, SoftParams};
 use super::soft_bin::tiles;
+use super::soft_common::{params, verts_per_mesh, SoftParams};
 use super::{check_numel, check_u32, numel};
 use crate::error::Result;
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
