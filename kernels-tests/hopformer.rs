@@ -303,3 +303,53 @@ fn hostile_config_numbers_are_refused_by_field_before_anything_is_allocated() {
     HopformerConfig::tiny().validate().unwrap();
     HopformerConfig::full().validate().unwrap();
 }
+
+#[test]
+fn weights_that_overflow_f32_are_an_error_naming_the_first_stage_not_nan_outputs() {
+    use hopgpu::hand::{synthetic_hand, Side};
+    use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+    use hopgpu::hopformer::weights::tensor_specs;
+    let c = HopformerConfig::tiny();
+    let scaled: Vec<(String, Vec<usize>)> = tensor_specs(&c);
+    // Every weight ×1e18 (the fuzzed case that wrote 454 nulls into prediction.json).
+    let store = WeightStore::from_bytes("scaled", &random_file(&scaled, 9)).unwrap();
+    let big: Vec<(String, Vec<usize>, Vec<u8>)> = store
+        .names()
+        .iter()
+        .map(|n| {
+            let t = store.get(n).unwrap();
+            let v: Vec<u8> = t
+                .to_f32()
+                .iter()
+                .flat_map(|x| (x * 1e18).to_le_bytes())
+                .collect();
+            (n.to_string(), t.shape.clone(), v)
+        })
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = big
+        .iter()
+        .map(|(n, s, b)| {
+            let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b);
+            (n.clone(), view.unwrap())
+        })
+        .collect();
+    let store =
+        WeightStore::from_bytes("×1e18", &safetensors::serialize(views, None).unwrap()).unwrap();
+    let (right, left) = (synthetic_hand(Side::Right), synthetic_hand(Side::Left));
+    let pool = hopgpu::object::TemplatePool::procedural().unwrap();
+    let model = Hopformer::load(gpu(), &store, Some(&c), [&right, &left], &pool).unwrap();
+    let (w, h) = (64usize, 48usize);
+    let plan = model.plan(gpu(), w, h, (0.0, 0.0, 48.0)).unwrap();
+    let img = image::RgbImage::from_pixel(w as u32, h as u32, image::Rgb([120, 90, 60]));
+    plan.set_image(gpu(), &img).unwrap();
+    plan.plan.run(gpu()).unwrap();
+    let err = plan.check_finite(gpu()).unwrap_err().to_string();
+    assert!(err.contains("first in the head"), "{err}");
+    // The same model at its real scale passes the check.
+    let store = WeightStore::from_bytes("scaled", &random_file(&scaled, 9)).unwrap();
+    let model = Hopformer::load(gpu(), &store, Some(&c), [&right, &left], &pool).unwrap();
+    let plan = model.plan(gpu(), w, h, (0.0, 0.0, 48.0)).unwrap();
+    plan.set_image(gpu(), &img).unwrap();
+    plan.plan.run(gpu()).unwrap();
+    plan.check_finite(gpu()).unwrap();
+}

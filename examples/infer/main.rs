@@ -144,6 +144,7 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     plan.plan.run(&gpu)?;
     let forward_ms = t_run.elapsed().as_secs_f64() * 1e3;
     eprintln!("[infer] forward (one submit): {forward_ms:.1} ms");
+    plan.check_finite(&gpu)?;
     if let Some(p) = plan.plan.last_profile() {
         eprintln!("{}", p.table());
     }

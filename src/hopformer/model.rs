@@ -377,15 +377,43 @@ impl Hopformer {
 
 impl InferenceValues {
     fn all(&self) -> Vec<Value> {
-        let mut v: Vec<Value> = self.head.tokens.to_vec();
-        v.push(self.head.class_logits);
-        v.push(self.class_probs);
-        v.extend(self.hand_vertices);
-        v.extend(self.hand_keypoints);
-        v.extend(self.hand_translation);
-        v.push(self.object_translation);
-        v.extend(self.object_vertices.iter().copied());
-        v.extend(self.hand_keypoints_2d);
+        self.by_stage().into_iter().map(|(_, v)| v).collect()
+    }
+
+    /// Every kept value with the stage that produced it, in pipeline order (head before the
+    /// hands and objects built from it), so the first non-finite one names where it started.
+    fn by_stage(&self) -> Vec<(String, Value)> {
+        let mut v: Vec<(String, Value)> = TOKEN_HEADS
+            .iter()
+            .zip(self.head.tokens)
+            .map(|(t, x)| (format!("head `{}`", t.0), x))
+            .collect();
+        v.push(("head class logits".into(), self.head.class_logits));
+        v.push(("class softmax".into(), self.class_probs));
+        for (i, side) in ["right", "left"].iter().enumerate() {
+            v.push((
+                format!("{side} hand translation (camera)"),
+                self.hand_translation[i],
+            ));
+            v.push((format!("{side} hand MANO vertices"), self.hand_vertices[i]));
+            v.push((
+                format!("{side} hand MANO keypoints"),
+                self.hand_keypoints[i],
+            ));
+        }
+        v.push((
+            "object translation (camera)".into(),
+            self.object_translation,
+        ));
+        for (i, x) in self.object_vertices.iter().enumerate() {
+            v.push((format!("posed template of class {i}"), *x));
+        }
+        for (i, side) in ["right", "left"].iter().enumerate() {
+            v.push((
+                format!("{side} hand 2D keypoints"),
+                self.hand_keypoints_2d[i],
+            ));
+        }
         v
     }
 }
@@ -402,6 +430,24 @@ impl InferencePlan {
             ));
         }
         gpu.write(&self.image, &preprocess::pack_rgb8(rgb.as_raw()))
+    }
+
+    /// After a run: an error naming the first stage (in pipeline order) whose output holds a
+    /// NaN or an infinity, e.g. from weights that overflow f32, so that nothing non-finite is
+    /// written as a prediction. Downloads every kept value.
+    pub fn check_finite(&self, gpu: &Gpu) -> Result<()> {
+        for (stage, v) in self.values.by_stage() {
+            let x = self.read(gpu, v)?;
+            let bad = x.iter().filter(|a| !a.is_finite()).count();
+            if bad > 0 {
+                return Err(Error::Invalid(format!(
+                    "the forward produced {bad} NaN or infinite value(s) of {}, first in the \
+                     {stage} (check the weights: e.g. values too large for f32 arithmetic)",
+                    x.len()
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// Downloads a kept value.
