@@ -395,3 +395,53 @@ fn gpu_hand_loss_and_gradient_match_the_f64_twin_and_differences() {
     let ana: Vec<f32> = coords.iter().map(|&k| ana[k] as f32).collect();
     assert_close("stage-3 twin vs central differences", &ana, &num, 1e-3);
 }
+
+#[test]
+fn fit_is_bit_identical_run_to_run() {
+    // The tile lists are filled with atomics, in an order the scheduler picks; soft_bin_sort
+    // puts them in face order so the silhouette's products (and all that follows) are the same
+    // every run. Three runs, one of them on a device of its own.
+    let s = sample();
+    let mut cfg = FitConfig {
+        initialisations: 3,
+        render_size: 40,
+        steps_per_submit: 10,
+        ..Default::default()
+    };
+    cfg.stage1.steps = 20;
+    cfg.stage2.steps = 20;
+    cfg.stage3.steps = 10;
+    let own = hopgpu::Gpu::new().unwrap();
+    let runs: Vec<fit::FitResult> = [gpu(), gpu(), &own]
+        .iter()
+        .map(|g| fit::fit(g, &s.sample, model(), &cfg, &mut |_| {}).unwrap())
+        .collect();
+    let bits = |r: &fit::FitResult| -> Vec<u32> {
+        let curves = r
+            .curves
+            .iter()
+            .flat_map(|c| c.rows.iter().flatten().flatten());
+        [
+            &r.stage1_params,
+            &r.stage2_params,
+            &r.object_final,
+            &r.hand_final,
+        ]
+        .into_iter()
+        .flatten()
+        .chain(curves)
+        .map(|x| x.to_bits())
+        .collect()
+    };
+    let first = bits(&runs[0]);
+    assert!(first.len() > 3000, "{} values compared", first.len());
+    for (i, r) in runs.iter().enumerate().skip(1) {
+        let b = bits(r);
+        let differ = first.iter().zip(&b).filter(|(x, y)| x != y).count();
+        assert!(
+            b.len() == first.len() && differ == 0,
+            "run {i}: {differ} values differ from run 0"
+        );
+        assert_eq!(r.best, runs[0].best);
+    }
+}

@@ -24,7 +24,8 @@ fn soup(n: usize, seed: u64) -> (Vec<f32>, Vec<[u32; 3]>) {
     (v, f)
 }
 
-/// The GPU's tile lists of one mesh (`None` for a tile searched over all faces).
+/// The GPU's tile lists of one mesh as they are stored (`None` for a tile searched over all
+/// faces); soft_bin_sort leaves them in ascending face order.
 fn gpu_lists(s: &soft::SoftParams, v: &[f32], f: &[[u32; 3]]) -> Vec<Option<Vec<u32>>> {
     let g = gpu();
     let nv = v.len() / 3;
@@ -54,9 +55,7 @@ fn gpu_lists(s: &soft::SoftParams, v: &[f32], f: &[[u32; 3]]) -> Vec<Option<Vec<
         .map(|t| {
             (offsets[t] != u32::MAX).then(|| {
                 let o = offsets[t] as usize;
-                let mut l = lists[o..o + counts[t] as usize].to_vec();
-                l.sort();
-                l
+                lists[o..o + counts[t] as usize].to_vec()
             })
         })
         .collect()
@@ -130,4 +129,52 @@ fn tiles_from_the_first_that_does_not_fit_are_marked() {
         }
     }
     assert!(got.iter().any(Option::is_none) && got.iter().any(Option::is_some));
+}
+
+#[test]
+fn a_tile_longer_than_the_sort_buffer_is_searched_over_all_faces_and_others_stay_listed() {
+    // 700 small triangles over one 8 × 8 tile (more than the 512 that CPU adapters sort) and a
+    // few elsewhere: that tile is marked, the others keep their lists, in face order.
+    let mut rng = Rng::new(77);
+    let mut v = Vec::new();
+    for i in 0..720 {
+        let (x, y) = if i < 700 {
+            (-0.02, -0.02)
+        } else {
+            (0.1 + 0.01 * (i - 700) as f32, 0.08)
+        };
+        for _ in 0..3 {
+            v.extend([x + 0.004 * rng.uniform(), y + 0.004 * rng.uniform(), 0.5]);
+        }
+    }
+    let f: Vec<[u32; 3]> = (0..720u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+    let s = hopgpu::render::soft::SoftSettings {
+        width: 64,
+        height: 48,
+        fx: 60.0,
+        fy: 60.0,
+        cx: 32.0,
+        cy: 24.0,
+        sigma_ndc2: 1e-6,
+        blur_radius_ndc: 1e-5,
+        faces_per_pixel: 10,
+    }
+    .kernel_params();
+    let got = gpu_lists(&s, &v, &f);
+    let want = cpu::tile_faces(&s, &v, &f, 0.0);
+    let sort_max = soft_bin::sort_max(&hopgpu::PlanBuilder::new(gpu()));
+    let mut marked = 0;
+    for (t, (g, w)) in got.iter().zip(&want).enumerate() {
+        match g {
+            None => {
+                assert!(w.len() > sort_max, "tile {t} ({} faces) marked", w.len());
+                marked += 1;
+            }
+            Some(g) => assert_eq!(g, w, "tile {t}: not the twin's list in face order"),
+        }
+    }
+    assert!(
+        marked > 0 || sort_max >= 700,
+        "no tile was long enough to be marked"
+    );
 }

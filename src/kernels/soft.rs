@@ -7,6 +7,7 @@
 //! test) put in front of `soft_bin.wgsl`, `soft.wgsl` and `soft_grad.wgsl`, so the three
 //! families share one candidate test.
 
+use super::soft_common::lanes;
 pub use super::soft_common::SoftParams;
 
 use super::soft_bin::{bin_faces, Bins};
@@ -196,16 +197,6 @@ pub fn vertex_corners(faces: &[[u32; 3]], num_verts: usize) -> (Vec<f32>, Vec<f3
         start.into_iter().map(f32::from_bits).collect(),
         list.into_iter().map(f32::from_bits).collect(),
     )
-}
-
-/// Invocations per workgroup of the tile passes: 8 (one SIMD vector, one tile) on CPU
-/// adapters, where every face load is paid per lane of a vector; 64 (8 tiles) on GPUs.
-pub(crate) fn lanes(plan: &PlanBuilder) -> usize {
-    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
-        8
-    } else {
-        64
-    }
 }
 
 /// Workgroups of the tile passes: (tiles / (lanes / 8), 1, B).

@@ -1,14 +1,17 @@
 //! Screen-tile binning for the soft rasteriser (`shaders/soft_bin.wgsl`): every run projects
 //! the faces of B meshes once and sorts them into lists of the 8 × 8 pixel tiles that their
-//! candidate boxes (bounding box grown by the blur radius) touch, in four dispatches — clear,
-//! count (integer atomics), scan, fill — with no readback.
+//! candidate boxes (bounding box grown by the blur radius) touch, in five dispatches — clear,
+//! count (integer atomics), scan, fill, sort — with no readback. The sort leaves every list
+//! in ascending face order, so the passes that walk the lists (multiplying per-face factors
+//! along them) give bit-identical results run to run.
 //!
 //! Capacity is fixed when the plan is built: `bin_capacity` entries per mesh, by default
 //! [`default_capacity`], never more than one storage binding holds. Tiles are laid out in row
-//! order and every tile from the first whose list would end past the capacity is marked
-//! `u32::MAX` and searched over all F faces by the rasteriser: overflow costs time, never faces.
+//! order and every tile from the first whose list would end past the capacity, and every tile
+//! with more faces than [`sort_max`], is marked `u32::MAX` and searched over all F faces (in
+//! face order) by the rasteriser: overflow costs time, never faces.
 
-use super::soft_common::{params, verts_per_mesh, SoftParams};
+use super::soft_common::{lanes, params, verts_per_mesh, SoftParams};
 use super::{check_u32, numel};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
@@ -49,6 +52,23 @@ const FILL: KernelSpec = KernelSpec {
     entry: "soft_bin_fill",
     bindings: &[U, X, R, W, W, W],
 };
+const SORT: KernelSpec = KernelSpec {
+    family: "soft_bin",
+    source: SOURCE,
+    entry: "soft_bin_sort",
+    bindings: &[U, X, X, W, W, W],
+};
+
+/// The longest tile list that is sorted (`SORT_MAX` in soft_bin.wgsl); longer tiles are
+/// searched over all faces. CPU adapters: 512, so that no lane's rank loop passes llvmpipe's
+/// 65535-iteration limit; GPUs: the sort buffer's 2048 words.
+pub fn sort_max(plan: &PlanBuilder) -> usize {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        512
+    } else {
+        2048
+    }
+}
 
 /// The binned faces of B meshes, as plan values (u32 bits in f32 tensors).
 #[derive(Clone, Debug)]
@@ -131,7 +151,8 @@ pub fn bin_faces(
         &[records, counts, vertices, faces],
         per_face,
     )?;
-    plan.dispatch(&SCAN, &[], &params, &[counts, offsets], [b, 1, 1])?;
+    let sort_max = [("SORT_MAX", sort_max(plan) as f64)];
+    plan.dispatch(&SCAN, &sort_max, &params, &[counts, offsets], [b, 1, 1])?;
     plan.dispatch(
         &FILL,
         &[],
@@ -139,6 +160,9 @@ pub fn bin_faces(
         &[records, counts, offsets, lists],
         per_face,
     )?;
+    let per_tile = [tiles[0] as u32, tiles[1] as u32, b];
+    let lanes = [("SORT_LANES", lanes(plan) as f64)];
+    plan.dispatch(&SORT, &lanes, &params, &[counts, offsets, lists], per_tile)?;
     Ok(Bins {
         records,
         counts,

@@ -72,3 +72,13 @@ pub(crate) fn verts_per_mesh(plan: &PlanBuilder, vertices: Value, batch: usize) 
     }
     Ok(n / (3 * batch))
 }
+
+/// Invocations per workgroup of the tile passes: 8 (one SIMD vector, one tile) on CPU
+/// adapters, where every face load is paid per lane of a vector; 64 (8 tiles) on GPUs.
+pub(crate) fn lanes(plan: &PlanBuilder) -> usize {
+    if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
+        8
+    } else {
+        64
+    }
+}
