@@ -57,7 +57,7 @@ fn sample_round_trips_and_bad_fields_are_named() {
     assert_eq!(back.hand_mask, s.hand_mask);
     assert_eq!(back.object.mesh.faces.len(), s.object.mesh.faces.len());
     let text = std::fs::read_to_string(dir.join("sample.json")).unwrap();
-    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
     let check = |j: &serde_json::Value, want: &str| {
         std::fs::write(dir.join("sample.json"), j.to_string()).unwrap();
         let e = Sample::load(&dir).unwrap_err().to_string();
@@ -85,8 +85,42 @@ fn sample_round_trips_and_bad_fields_are_named() {
     hopgpu::fit::sample::Mask::zeros(10, 10)
         .save(&dir.join("small.png"))
         .unwrap();
-    json["masks"]["occlusion"] = "small.png".into();
-    check(&json, "masks.occlusion is 10×10");
+    let mut j = json.clone();
+    j["masks"]["occlusion"] = "small.png".into();
+    check(&j, "masks.occlusion is 10×10");
+    // Finite but implausible numbers are refused by field (they became infinite crops and
+    // scales, or a fit of nothing, before).
+    let mut j = json.clone();
+    j["camera"]["fx"] = 1e30.into();
+    check(&j, "camera.fx");
+    let mut j = json.clone();
+    j["hand"]["mano"]["transl"] = serde_json::json!([0.0, 0.0, 1e30]);
+    check(&j, "hand.mano.transl");
+    let mut j = json.clone();
+    j["pose_priors"] = serde_json::json!([[-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]]);
+    check(&j, "pose_priors[0]: a reflection");
+    let mut j = json.clone();
+    j["masks"]["hand"] = "empty.png".into();
+    let (w, h) = (s.hand_mask.width, s.hand_mask.height);
+    hopgpu::fit::sample::Mask::zeros(w, h)
+        .save(&dir.join("empty.png"))
+        .unwrap();
+    check(&j, "masks.hand is empty");
+    image::RgbImage::new(10, 10)
+        .save(dir.join("tiny.png"))
+        .unwrap();
+    let mut j = json.clone();
+    j["image"] = "tiny.png".into();
+    check(&j, "image tiny.png is 10×10");
+    let bad = FitConfig {
+        adam_betas: [1.0, 1.0],
+        sigma: f32::NAN,
+        ..Default::default()
+    };
+    let e = bad.validate().unwrap_err().to_string();
+    for f in ["adam_betas[0]", "adam_betas[1]", "sigma"] {
+        assert!(e.contains(f), "`{e}` should name {f}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

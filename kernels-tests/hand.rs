@@ -292,6 +292,19 @@ fn bad_model_files_name_the_key() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("f[1]") && e.contains("900"), "{e}");
+    // An all-zero J_regressor (every joint at the origin) and a vertex that follows no joint.
+    let e = ManoModel::from_store(&store_with(&m, |t| t[3].2.fill(0.0)), "", Side::Right)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`J_regressor` row 0"), "{e}");
+    let e = ManoModel::from_store(
+        &store_with(&m, |t| t[4].2[16 * 5..16 * 6].fill(0.0)),
+        "",
+        Side::Right,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("`weights` of vertex 5"), "{e}");
 }
 
 #[test]

@@ -142,8 +142,11 @@ impl FieldCheck {
     /// `field` must be finite and lie in `lo..=hi`.
     pub(crate) fn real(&mut self, field: &str, value: f64, lo: f64, hi: f64) -> &mut Self {
         if !(value.is_finite() && value >= lo && value <= hi) {
-            self.problems
-                .push(format!("{field} = {value} is outside [{lo:e}, {hi:e}]"));
+            self.problems.push(format!(
+                "{field} = {value} is outside [{}, {}]",
+                readable(lo),
+                readable(hi)
+            ));
         }
         self
     }
@@ -179,5 +182,14 @@ impl FieldCheck {
                 self.problems.join("; ")
             )))
         }
+    }
+}
+
+/// A bound as a person writes it: `0.999`, `1e-12`, `16384`.
+fn readable(x: f64) -> String {
+    if x == 0.0 || (1e-4..1e7).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
     }
 }

@@ -140,17 +140,29 @@ fn run(a: Args) -> hopgpu::Result<()> {
         cfg.render_size = r;
     }
     cfg.validate()?;
+    // Everything a user can get wrong is checked before the GPU is touched.
+    if a.out.exists() && !a.out.is_dir() {
+        return Err(hopgpu::Error::Invalid(format!(
+            "--out {} exists and is not a directory",
+            a.out.display()
+        )));
+    }
+    let loaded = match &a.sample {
+        Some(dir) => {
+            let s = Sample::load(dir)?;
+            let m = model_or_synthetic(a.mano.as_deref(), s.side)?;
+            Some((s, m))
+        }
+        None => None,
+    };
     let gpu = Gpu::new()?;
     eprintln!(
         "adapter {} ({:?})",
         gpu.adapter_name(),
         gpu.adapter_info().backend
     );
-    let (sample, truth) = match &a.sample {
-        Some(dir) => {
-            let s = Sample::load(dir)?;
-            (s, None)
-        }
+    let (sample, truth, model) = match loaded {
+        Some((s, m)) => (s, None, m),
         None => {
             let model = model_or_synthetic(a.mano.as_deref(), Side::Right)?;
             let opts = SyntheticOptions {
@@ -174,10 +186,13 @@ fn run(a: Args) -> hopgpu::Result<()> {
                 s.sample.save(dir)?;
                 eprintln!("sample written to {}", dir.display());
             }
-            (s.sample.clone(), Some(s))
+            let m = model_or_synthetic(a.mano.as_deref(), s.sample.side)?;
+            (s.sample.clone(), Some(s), m)
         }
     };
-    let model = model_or_synthetic(a.mano.as_deref(), sample.side)?;
+    for w in sample.warnings() {
+        eprintln!("warning: {w}");
+    }
     if model.synthetic {
         eprintln!("hand model: {} (synthetic stand-in)", model.source);
     }

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, FieldCheck, Result};
 
 /// One stage's optimiser schedule.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -129,43 +129,52 @@ impl FitConfig {
         Ok(c)
     }
 
-    /// Names the first bad setting.
+    /// Checks every setting, naming each one out of range (all at once), so that a bad
+    /// option fails before any GPU work.
     pub fn validate(&self) -> Result<()> {
-        let bad = |f: &str| Err(Error::Invalid(format!("fit setting `{f}` is out of range")));
-        if self.initialisations == 0 || self.initialisations > 256 {
-            return bad("initialisations (1..=256)");
-        }
-        if self.render_size < 8 || self.render_size > 1024 {
-            return bad("render_size (8..=1024)");
-        }
-        if self.steps_per_submit == 0 || self.steps_per_submit > 200 {
-            return bad("steps_per_submit (1..=200)");
-        }
-        if self.sigma.is_nan()
-            || self.sigma <= 0.0
-            || self.faces_per_pixel == 0
-            || self.faces_per_pixel > 128
-        {
-            return bad("sigma / faces_per_pixel");
-        }
-        if self.sdf_pitch.is_nan() || self.sdf_pitch < 5e-4 {
-            return bad("sdf_pitch (≥ 0.5 mm)");
-        }
-        if !(self.window_margin >= 0.0 && self.window_margin <= 2.0) {
-            return bad("window_margin (0..=2)");
+        let mut c = FieldCheck::new("fit config");
+        c.count("initialisations", self.initialisations, 1, 256)
+            .count("render_size", self.render_size, 8, 1024)
+            .count("steps_per_submit", self.steps_per_submit, 1, 200)
+            .count("faces_per_pixel", self.faces_per_pixel, 1, 128)
+            .real("sigma", self.sigma as f64, 1e-9, 1.0)
+            .real("sdf_pitch", self.sdf_pitch as f64, 5e-4, 0.1)
+            .real("window_margin", self.window_margin as f64, 0.0, 2.0)
+            .real("adam_eps", self.adam_eps as f64, 1e-30, 1.0);
+        for (i, b) in self.adam_betas.iter().enumerate() {
+            // β = 1 never forgets the first gradient and divides by 1 − β^t = 0.
+            c.real(&format!("adam_betas[{i}]"), *b as f64, 0.0, 0.999_999);
         }
         for (n, s) in [
             ("stage1", &self.stage1),
             ("stage2", &self.stage2),
             ("stage3", &self.stage3),
         ] {
-            for v in [s.lr_rotation, s.lr_translation, s.lr_scale] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return bad(n);
-                }
+            c.count(&format!("{n}.steps"), s.steps, 0, 1_000_000);
+            for (f, v) in [
+                ("lr_rotation", s.lr_rotation),
+                ("lr_translation", s.lr_translation),
+                ("lr_scale", s.lr_scale),
+            ] {
+                c.real(&format!("{n}.{f}"), v as f64, 0.0, 10.0);
             }
         }
-        Ok(())
+        let w = &self.weights;
+        for (n, v) in [
+            ("contact", w.contact),
+            ("object_mask", w.object_mask),
+            ("object_centroid", w.object_centroid),
+            ("object_penetration", w.object_penetration),
+            ("scale", w.scale),
+            ("hand_mask", w.hand_mask),
+            ("hand_centroid", w.hand_centroid),
+            ("hand_penetration", w.hand_penetration),
+            ("hand_regulariser", w.hand_regulariser),
+            ("hand_contact", w.hand_contact),
+        ] {
+            c.real(&format!("weights.{n}"), v as f64, 0.0, 1e6);
+        }
+        c.finish()
     }
 
     /// Blur radius in squared NDC units: ln(1/1e-4 − 1) · σ (EC-fit's setting).

@@ -250,6 +250,22 @@ impl Sample {
             return Err(bad(format!("camera has a bad centre or size: {cam:?}")));
         }
         let image = crate::io::image::load_rgb(dir.join(&j.image))?;
+        if !super::plausible::same_aspect(
+            image.width() as usize,
+            image.height() as usize,
+            cam.width,
+            cam.height,
+        ) {
+            return Err(bad(format!(
+                "image {} is {}×{}, but camera.width × camera.height is {}×{}: they must show the \
+                 same view (aspect ratios within 1 %)",
+                j.image.display(),
+                image.width(),
+                image.height(),
+                cam.width,
+                cam.height
+            )));
+        }
         let load_mask = |p: &Path| Mask::load(&dir.join(p));
         let hand_mask = load_mask(&j.masks.hand)?;
         let object_mask = load_mask(&j.masks.object)?;
@@ -409,7 +425,21 @@ impl Sample {
                 )));
             }
         }
-        Ok(())
+        super::plausible::check(self)
+    }
+
+    /// What is suspicious but not wrong, for the caller to show: the object template's
+    /// warnings (open, non-manifold or inward-wound surfaces, degenerate faces) and those of
+    /// [`super::plausible::warnings`].
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w: Vec<String> = self
+            .object
+            .warnings
+            .iter()
+            .map(|x| format!("object template: {x}"))
+            .collect();
+        w.extend(super::plausible::warnings(self));
+        w
     }
 
     /// The template-frame positions [C × 3] of the object contact points.
@@ -437,6 +467,13 @@ fn check_rotation(m: &[f32; 9]) -> Result<()> {
                 ));
             }
         }
+    }
+    let det = m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6])
+        + m[2] * (m[3] * m[7] - m[4] * m[6]);
+    if det < 0.0 {
+        return Err(Error::Invalid(
+            "a reflection (determinant −1), not a rotation".into(),
+        ));
     }
     Ok(())
 }

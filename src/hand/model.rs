@@ -140,6 +140,31 @@ impl ManoModel {
                 problems,
             });
         }
+        // Each joint is regressed from the vertices: a row that sums to zero (an all-zero
+        // regressor) would put every joint at the origin and fold the whole hand onto it.
+        // (MANO's rows sum to 1; a synthetic model's need not, so only ≤ 0 is refused.)
+        for (j, row) in j_regressor.chunks_exact(NUM_VERTS).enumerate() {
+            let sum: f64 = row.iter().map(|&x| x as f64).sum();
+            if sum <= 1e-6 {
+                return Err(Error::Invalid(format!(
+                    "{}: `{prefix}J_regressor` row {j} sums to {sum:e}: joint {j} is regressed \
+                     from no vertex (MANO's rows sum to 1)",
+                    store.source()
+                )));
+            }
+        }
+        // Skinning weights blend joints per vertex: a vertex whose weights sum to zero would
+        // collapse to the origin.
+        if let Some(i) = weights
+            .chunks_exact(NUM_JOINTS)
+            .position(|w| w.iter().map(|&x| x as f64).sum::<f64>() <= 1e-6)
+        {
+            return Err(Error::Invalid(format!(
+                "{}: `{prefix}weights` of vertex {i} sum to zero: it follows no joint (MANO's \
+                 rows sum to 1)",
+                store.source()
+            )));
+        }
         let mut parents = [None; NUM_JOINTS];
         for (j, p) in parents.iter_mut().enumerate() {
             let v = int_of(kintree[j], &format!("{prefix}kintree_table[0][{j}]"))?;

@@ -79,8 +79,9 @@ impl BBox {
     }
 
     /// Checks the box against a `width × height` image: every coordinate finite, `x1 > x0`,
-    /// `y1 > y0`, and some part of the box inside the image. A box that only partly overlaps
-    /// the image is accepted (its crop is padded with black).
+    /// `y1 > y0`, some part of the box inside the image, and no coordinate more than one image
+    /// size outside it. A box that only partly overlaps the image is accepted (its crop is
+    /// padded with black).
     pub fn validate(&self, width: u32, height: u32) -> Result<()> {
         let fail = |why: &str| {
             Err(Error::Invalid(format!(
@@ -99,6 +100,12 @@ impl BBox {
         }
         if self.x1 <= 0.0 || self.y1 <= 0.0 || self.x0 >= width as f32 || self.y0 >= height as f32 {
             return fail("lies entirely outside the image");
+        }
+        // A box may stick out of the image, but not by more than the image's own size: past
+        // that the square crop around it is mostly padding (and at 3.4e38, infinite).
+        let (w, h) = (width as f32, height as f32);
+        if self.x0 < -w || self.y0 < -h || self.x1 > 2.0 * w || self.y1 > 2.0 * h {
+            return fail("reaches more than one image size outside the image");
         }
         Ok(())
     }
@@ -247,6 +254,14 @@ mod tests {
             (b(10.0, -20.0, 20.0, 0.0), "entirely outside"),
             (b(-50.0, 10.0, -1.0, 20.0), "entirely outside"),
             (b(10.0, 480.0, 20.0, 490.0), "entirely outside"),
+            (
+                b(-3.4e38, 10.0, 3.4e38, 20.0),
+                "more than one image size outside",
+            ),
+            (
+                b(10.0, 10.0, 1281.0, 20.0),
+                "more than one image size outside",
+            ),
         ];
         for (bx, why) in cases {
             let msg = bx.validate(640, 480).unwrap_err().to_string();
