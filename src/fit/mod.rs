@@ -34,6 +34,7 @@ use crate::error::Result;
 use crate::gpu::Gpu;
 use crate::hand::{ManoLayer, ManoModel};
 use crate::kernels::rigid;
+use problem::{LOG_SCALE, OBJECT_PARAMS};
 
 pub use config::FitConfig;
 pub use problem::Problem;
@@ -125,7 +126,7 @@ const HAND_SLOTS: [&str; 6] = [
 
 /// Camera-frame vertices of one hypothesis's parameters (CPU, f64 twin of `rigid`).
 pub fn posed(params: &[f32], points: &[f32]) -> Vec<f32> {
-    let p: [f64; 10] = std::array::from_fn(|i| params[i] as f64);
+    let p: [f64; OBJECT_PARAMS] = std::array::from_fn(|i| params[i] as f64);
     let pts: Vec<f64> = points.iter().map(|&x| x as f64).collect();
     rigid::cpu::rigid_forward(&p, &pts)
         .iter()
@@ -248,7 +249,7 @@ pub fn fit(
         })
         .unwrap_or(0);
     let t2 = Instant::now();
-    let pick = |p: &[f32]| p[best * 10..best * 10 + 10].to_vec();
+    let pick = |p: &[f32]| p[best * OBJECT_PARAMS..(best + 1) * OBJECT_PARAMS].to_vec();
     let best_params = pick(&stage2_params);
     let object_final = posed(&best_params, &problem.object_vertices);
     let object_contacts = posed(&best_params, &problem.object_contacts);
@@ -284,7 +285,7 @@ pub fn fit(
     let t3 = Instant::now();
     let d6: [f64; 6] = std::array::from_fn(|i| best_params[i] as f64);
     let r = crate::kernels::rotations::cpu::rot6d_to_matrix(d6).map(|x| x as f32);
-    let scale = best_params[9].exp();
+    let scale = best_params[LOG_SCALE].exp();
     // camera = s R (p − origin) + t′ = s R p + (t′ − s R origin).
     let c = problem.origin;
     let translation: [f32; 3] = std::array::from_fn(|i| {

@@ -6,7 +6,7 @@
 //! 4 (log s)²·w_scale · 5 unused.
 
 use super::config::{FitConfig, StageSchedule};
-use super::problem::{Problem, OBJECT_PARAMS};
+use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
 use crate::error::Result;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::kernels::layout::{self, CopyDesc};
@@ -145,7 +145,7 @@ impl ObjectStage {
             build_grid(gpu, &p.hand_vertices, &p.hand_faces, cfg.sdf_pitch, "hand")?;
         let (w, h) = (p.window.width, p.window.height);
         let mut quad = vec![0.0; OBJECT_PARAMS];
-        quad[9] = cfg.weights.scale;
+        quad[LOG_SCALE] = cfg.weights.scale;
         let inputs = Inputs {
             template: gpu.upload("object.template", &[nv, 3], &p.object_vertices)?,
             contacts_object: gpu.upload("object.contact_points", &[nc, 3], &p.object_contacts)?,

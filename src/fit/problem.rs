@@ -12,7 +12,9 @@ use crate::render::soft::SoftSettings;
 
 /// Object parameters per hypothesis: 6D rotation (PyTorch3D rows), translation (metres), log
 /// scale — the layout of `kernels::rigid`.
-pub const OBJECT_PARAMS: usize = 10;
+pub const OBJECT_PARAMS: usize = crate::kernels::rigid::PARAMS;
+/// Index of the log-scale among a hypothesis's [`OBJECT_PARAMS`].
+pub const LOG_SCALE: usize = 9;
 
 /// The render window: a box of the mask image seen at `width` × `height` pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]

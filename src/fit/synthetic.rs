@@ -5,6 +5,7 @@
 //! contact threshold — each with its closest surface point), and a hand initialisation perturbed like a single-image estimate
 //! (10–20 mm, 10°). The object is initialised only by EC-fit's initialisation scheme.
 
+use super::problem::OBJECT_PARAMS;
 use super::sample::{Camera, Contact, HandInit, ManoParams, Mask, Sample};
 use super::FitResult;
 use crate::error::{Error, Result};
@@ -508,7 +509,10 @@ pub fn evaluate(
         .flatten()
         .copied()
         .collect();
-    let stage1 = r.posed_template(&r.stage1_params[best1 * 10..best1 * 10 + 10], &tv);
+    let stage1 = r.posed_template(
+        &r.stage1_params[best1 * OBJECT_PARAMS..(best1 + 1) * OBJECT_PARAMS],
+        &tv,
+    );
     let wrist = |v: &[f32]| {
         let mut w = [0.0f64; 3];
         for (i, p) in v.chunks_exact(3).enumerate() {

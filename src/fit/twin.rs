@@ -4,7 +4,7 @@
 
 use super::config::FitConfig;
 use super::object_stage::{ObjectTerms, SLOTS};
-use super::problem::Problem;
+use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
 use crate::kernels::{contact, mask_loss, prior, rigid, sdf_grid};
 use crate::render::soft::cpu::soft_silhouette;
 
@@ -41,8 +41,8 @@ pub fn object_loss(
     cfg: &FitConfig,
     terms: ObjectTerms,
     grid: &GridRef,
-    params: &[f64; 10],
-) -> ([f64; SLOTS], f64, [f64; 10]) {
+    params: &[f64; OBJECT_PARAMS],
+) -> ([f64; SLOTS], f64, [f64; OBJECT_PARAMS]) {
     let w = &cfg.weights;
     let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
     let mut row = [0.0; SLOTS];
@@ -76,11 +76,12 @@ pub fn object_loss(
     row[3] = pen;
     let g_v: Vec<f64> = g_sil.iter().zip(&g_pen).map(|(a, b)| a + b).collect();
     let g_rest = rigid::cpu::rigid_backward(params, &tv, &g_v);
-    let mut quad = [0.0; 10];
-    quad[9] = w.scale as f64;
-    let (lq, _, g_prior) = prior::cpu::param_prior(params, &[0.0; 10], &quad, &[0.0; 10]);
+    let mut quad = [0.0; OBJECT_PARAMS];
+    quad[LOG_SCALE] = w.scale as f64;
+    let zero = [0.0; OBJECT_PARAMS];
+    let (lq, _, g_prior) = prior::cpu::param_prior(params, &zero, &quad, &zero);
     row[4] = lq;
-    for k in 0..10 {
+    for k in 0..OBJECT_PARAMS {
         grad[k] += g_rest[k] + g_prior[k];
     }
     let total = w.contact as f64 * row[0] + wi * row[1] + wc * row[2] + row[3] + row[4];
