@@ -103,3 +103,44 @@ fn no_adapter_tells_a_linux_user_what_to_install() {
         .to_string();
     assert!(e.contains("mesa-vulkan-drivers"), "{e}");
 }
+
+/// Set in the child process of the test below: open a device and exit.
+const CHILD_ENV: &str = "HOPGPU_TEST_OPEN_DEVICE_CHILD";
+
+#[test]
+fn opening_a_device_child() {
+    if std::env::var_os(CHILD_ENV).is_some() {
+        let g = Gpu::new().unwrap();
+        println!("opened {}", g.adapter_name());
+    }
+}
+
+#[test]
+fn opening_a_device_prints_nothing_on_a_headless_machine() {
+    // Mesa's device-select layer used to connect to Wayland on every adapter enumeration,
+    // and libwayland printed `error: XDG_RUNTIME_DIR is invalid or not set` four times. The
+    // compute-only instance has no window-system extensions, so a child process with no
+    // runtime dir and no display must open a device without a word on stderr.
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(exe)
+        .args(["--exact", "plan::opening_a_device_child", "--nocapture"])
+        .env(CHILD_ENV, "1")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "child failed: {stdout}\n{stderr}");
+    assert!(
+        stdout.contains("opened "),
+        "the child opened no device: {stdout}"
+    );
+    assert!(
+        !stderr.contains("XDG_RUNTIME_DIR") && !stderr.contains("error"),
+        "opening a device printed: {stderr}"
+    );
+}
