@@ -1,8 +1,9 @@
 //! Every shader family parses and validates with naga, without an adapter, and every file
-//! in `shaders/` is registered (so none is left untested).
+//! in `shaders/` is registered (so none is left untested), as are the families `build.rs`
+//! generates.
 
 use hopgpu::gpu::validate_wgsl;
-use hopgpu::kernels::SHADERS;
+use hopgpu::kernels::{GENERATED, SHADERS};
 
 #[test]
 fn every_shader_validates_with_naga() {
@@ -26,12 +27,20 @@ fn every_shader_file_is_registered() {
                 .map(String::from)
         })
         .collect();
+    // A generated family with a file in shaders/ would be a stale copy nothing includes.
+    for g in GENERATED {
+        assert!(
+            !files.iter().any(|f| f == g),
+            "shaders/{g}.wgsl exists, but build.rs generates {g}"
+        );
+    }
+    files.extend(GENERATED.iter().map(|g| g.to_string()));
     files.sort();
     let mut registered: Vec<String> = SHADERS.iter().map(|(f, _)| f.to_string()).collect();
     registered.sort();
     assert_eq!(
         files, registered,
-        "shaders/*.wgsl and kernels::SHADERS differ"
+        "shaders/*.wgsl plus kernels::GENERATED and kernels::SHADERS differ"
     );
 }
 

@@ -7,6 +7,9 @@
 //! | [`LinearVariant::RegisterBlocked`] | other CPU adapters | `linear.wgsl` |
 //! | [`LinearVariant::Tiled`] | GPUs | `matmul.wgsl` (32 × 32 tiles, 4 × 4 per thread) |
 //!
+//! `linear.wgsl` and `linear_subgroup.wgsl` are not in `shaders/`: `build.rs` generates them
+//! (fully unrolled, see `shaders/gen_linear.rs`) into `OUT_DIR`, with their tile parameters.
+//!
 //! `HOPGPU_LINEAR=subgroup8|register|tiled` overrides the choice (for measurements).
 
 use super::matmul::{self, BLayout, MatmulDesc, Strides};
@@ -14,10 +17,14 @@ use super::{check_f32, check_numel, check_u32, words};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, Gpu, KernelSpec, PlanBuilder, Value};
 
-/// `shaders/linear.wgsl`.
-pub const SOURCE: &str = include_str!("../../shaders/linear.wgsl");
-/// `shaders/linear_subgroup.wgsl` (needs subgroups).
-pub const SUBGROUP_SOURCE: &str = include_str!("../../shaders/linear_subgroup.wgsl");
+/// `linear.wgsl`, generated at build time by `shaders/gen_linear.rs` (`build.rs`).
+pub const SOURCE: &str = include_str!(concat!(env!("OUT_DIR"), "/linear.wgsl"));
+/// `linear_subgroup.wgsl` (needs subgroups), generated like [`SOURCE`].
+pub const SUBGROUP_SOURCE: &str = include_str!(concat!(env!("OUT_DIR"), "/linear_subgroup.wgsl"));
+
+// `REGISTER_TILE` and `SUBGROUP_TILE`: (TILE_M, TILE_N) of the two generated kernels, written by
+// `build.rs` from the same parameters as the shaders.
+include!(concat!(env!("OUT_DIR"), "/linear_tiles.rs"));
 
 const BINDINGS: &[Access] = &[
     Access::Uniform,
@@ -89,8 +96,8 @@ impl LinearVariant {
     fn tile(self) -> (usize, usize) {
         match self {
             LinearVariant::Tiled => (32, 32),
-            LinearVariant::RegisterBlocked => (16, 128),
-            LinearVariant::Subgroup8 => (32, 64),
+            LinearVariant::RegisterBlocked => REGISTER_TILE,
+            LinearVariant::Subgroup8 => SUBGROUP_TILE,
         }
     }
 }

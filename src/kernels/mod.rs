@@ -1,6 +1,6 @@
-//! Kernel families: one file per `shaders/<family>.wgsl`, each with shape validation, dispatch
-//! sizes, and `pub mod cpu` — the CPU twin that defines what the kernel must compute (plain
-//! loops, f64 accumulation).
+//! Kernel families: one file per `shaders/<family>.wgsl` (or per family generated at build
+//! time, [`GENERATED`]), each with shape validation, dispatch sizes, and `pub mod cpu` — the
+//! CPU twin that defines what the kernel must compute (plain loops, f64 accumulation).
 //!
 //! Binding convention of every family: binding 0 is the parameter block, binding 1 the output,
 //! bindings 2.. the inputs. Every launch function checks that each index it will touch lies
@@ -37,6 +37,10 @@ pub mod soft_common;
 pub mod soft_grad;
 pub mod softmax;
 pub mod subdivide;
+
+/// The families in [`SHADERS`] that have no file in `shaders/`: `build.rs` generates them
+/// (with `shaders/gen_linear.rs`) into `OUT_DIR`.
+pub const GENERATED: &[&str] = &["linear", "linear_subgroup"];
 
 /// Every shader family, `(name, source)`, for validation without a device. Families whose
 /// name ends in `_subgroup` use subgroup operations (validate them with that capability).
