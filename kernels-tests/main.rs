@@ -2,6 +2,9 @@
 //! poisoned with NaN before each run. Runs on any adapter; CI uses lavapipe.
 
 mod common;
+/// The Linear kernel generator that `build.rs` runs, for tests at other tile parameters.
+#[path = "../shaders/gen_linear.rs"]
+mod gen_linear;
 
 mod activation;
 mod attention;
