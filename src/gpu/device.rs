@@ -232,6 +232,15 @@ impl Gpu {
         self.submits.load(Ordering::Relaxed)
     }
 
+    /// Device memory held by this device's allocator, `(allocated, reserved)` bytes: what
+    /// live buffers use, and the memory blocks reserved for them. `None` where the backend
+    /// keeps no such report. For leak checks: both stay flat over repeated runs of one plan.
+    pub fn memory_report(&self) -> Option<(u64, u64)> {
+        self.device
+            .generate_allocator_report()
+            .map(|r| (r.total_allocated_bytes, r.total_reserved_bytes))
+    }
+
     /// Largest byte size one storage binding may have on this adapter.
     pub fn max_binding_bytes(&self) -> u64 {
         self.limits
