@@ -211,6 +211,9 @@ fn run(a: Args) -> hopgpu::Result<()> {
         "best initialisation {} ({}), scale {:.3}, stages {:.1} / {:.1} / {:.1} s",
         r.best, r.init_names[r.best], r.scale, r.seconds[0], r.seconds[1], r.seconds[2]
     );
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
     if let Some(why) = &r.stage3_skipped {
         println!("stage 3 skipped: {why}");
     }

@@ -30,7 +30,7 @@ pub mod twin;
 
 use std::time::Instant;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 use crate::hand::{ManoLayer, ManoModel};
 use crate::kernels::rigid;
@@ -88,6 +88,9 @@ pub struct FitResult {
     pub hand_params: Option<ManoParams>,
     /// Why stage 3 did not run, if it did not.
     pub stage3_skipped: Option<String>,
+    /// What went wrong without spoiling the result, e.g. an initialisation whose parameters
+    /// became NaN (it loses the choice of the best); for the caller to show.
+    pub warnings: Vec<String>,
     pub curves: [Curve; 3],
     /// Wall-clock seconds per stage (including plan building).
     pub seconds: [f64; 3],
@@ -243,9 +246,14 @@ pub fn fit(
     let last = c2.total.last().cloned().unwrap_or_default();
     let best = (0..stage.batch)
         .min_by(|&a, &b| {
-            let la = last.get(a).copied().unwrap_or(f64::INFINITY);
-            let lb = last.get(b).copied().unwrap_or(f64::INFINITY);
-            la.total_cmp(&lb)
+            // A NaN loss (of either sign) never wins.
+            let loss = |h: usize| {
+                last.get(h)
+                    .copied()
+                    .filter(|l| !l.is_nan())
+                    .unwrap_or(f64::INFINITY)
+            };
+            loss(a).total_cmp(&loss(b))
         })
         .unwrap_or(0);
     let t2 = Instant::now();
@@ -283,6 +291,18 @@ pub fn fit(
         ),
     };
     let t3 = Instant::now();
+    let warnings = diverged(
+        &[(1, &stage1_params), (2, &stage2_params)],
+        best,
+        &problem.init_names,
+    )?;
+    if let Some(i) = hand_final.iter().position(|x| !x.is_finite()) {
+        return Err(Error::Invalid(format!(
+            "EC-fit stage 3 produced a non-finite hand (vertex {}): lower stage3's learning \
+             rates or check the hand initialisation",
+            i / 3
+        )));
+    }
     let d6: [f64; 6] = std::array::from_fn(|i| best_params[i] as f64);
     let r = crate::kernels::rotations::cpu::rot6d_to_matrix(d6).map(|x| x as f32);
     let scale = best_params[LOG_SCALE].exp();
@@ -308,12 +328,37 @@ pub fn fit(
         hand_params,
         stage3_skipped,
         curves: [c1, c2, c3],
+        warnings,
         seconds: [
             (t1 - t0).as_secs_f64(),
             (t2 - t1).as_secs_f64(),
             (t3 - t2).as_secs_f64(),
         ],
     })
+}
+
+/// Warnings for initialisations whose parameters stopped being finite in a stage, or an error
+/// when the chosen one (`best`) did: nothing non-finite is ever returned as a fit.
+fn diverged(stages: &[(usize, &[f32])], best: usize, names: &[String]) -> Result<Vec<String>> {
+    let mut warnings = Vec::new();
+    for &(stage, params) in stages {
+        for (h, p) in params.chunks_exact(OBJECT_PARAMS).enumerate() {
+            if p.iter().all(|x| x.is_finite()) {
+                continue;
+            }
+            let name = names.get(h).map_or("?", String::as_str);
+            if h == best {
+                return Err(Error::Invalid(format!(
+                    "EC-fit stage {stage} made the parameters of the chosen initialisation {h} \
+                     ({name}) non-finite: lower the stage's learning rates or check the sample"
+                )));
+            }
+            warnings.push(format!(
+                "initialisation {h} ({name}) diverged in stage {stage} (non-finite parameters)"
+            ));
+        }
+    }
+    Ok(warnings)
 }
 
 fn run_hand_stage(
@@ -342,4 +387,30 @@ fn run_hand_stage(
         &|r| hand_stage::total(r, cfg),
         progress,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_diverged_initialisation_is_a_warning_and_a_diverged_choice_an_error() {
+        let names: Vec<String> = ["x −90°", "x 90°"].iter().map(|s| s.to_string()).collect();
+        let mut p = vec![0.5f32; 2 * OBJECT_PARAMS];
+        assert!(diverged(&[(1, &p)], 0, &names).unwrap().is_empty());
+        p[OBJECT_PARAMS + 3] = f32::NAN;
+        let w = diverged(&[(2, &p)], 0, &names).unwrap();
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("initialisation 1 (x 90°) diverged in stage 2"),
+            "{w:?}"
+        );
+        let e = diverged(&[(1, &p), (2, &p)], 1, &names)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("stage 1") && e.contains("initialisation 1"),
+            "{e}"
+        );
+    }
 }

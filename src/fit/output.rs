@@ -55,6 +55,7 @@ pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]
         },
         "hand": r.hand_params,
         "stage3_skipped": r.stage3_skipped,
+        "warnings": r.warnings,
         "seconds_per_stage": r.seconds,
         "initialisations": r.init_names,
     });
