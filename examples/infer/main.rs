@@ -83,6 +83,13 @@ fn v3(v: &[f32], i: usize) -> [f32; 3] {
 
 fn run(a: &Args) -> hopgpu::Result<()> {
     let t0 = Instant::now();
+    // Everything a user can get wrong is checked before the GPU is touched.
+    if a.out.exists() && !a.out.is_dir() {
+        return Err(hopgpu::Error::Invalid(format!(
+            "--out {} exists and is not a directory",
+            a.out.display()
+        )));
+    }
     let image = load_rgb(&a.image)?;
     let (w, h) = image.dimensions();
     let crop = match &a.bbox {
@@ -106,6 +113,7 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     let (store, random, config) = match &a.weights {
         Some(p) => {
             let s = WeightStore::open(p)?;
+            HopformerConfig::from_store(&s)?;
             let random = matches!(s.metadata("random_init"), Some("true") | Some("partial"));
             if s.metadata("random_init") == Some("partial") {
                 eprintln!(

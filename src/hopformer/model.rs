@@ -41,6 +41,22 @@ pub struct HopformerConfig {
 }
 
 impl HopformerConfig {
+    /// The config in a checkpoint's `config` metadata, parsed and validated (nothing else of
+    /// the file is touched), so that a bad checkpoint is refused before any GPU work.
+    pub fn from_store(store: &WeightStore) -> Result<HopformerConfig> {
+        let text = store.metadata("config").ok_or_else(|| {
+            Error::format(
+                store.source(),
+                "no `config` metadata: pass the config explicitly",
+            )
+        })?;
+        let c: HopformerConfig = serde_json::from_str(text)
+            .map_err(|e| Error::format(store.source(), format!("config metadata: {e}")))?;
+        c.validate()
+            .map_err(|e| Error::format(store.source(), e.to_string()))?;
+        Ok(c)
+    }
+
     /// Checks every number of every part, then that the parts fit together, before anything
     /// is allocated; names every bad field (`object_backbone.patch_size = 0 is outside …`).
     pub fn validate(&self) -> Result<()> {
@@ -153,17 +169,13 @@ impl Hopformer {
         mano: [&ManoModel; 2],
         pool: &TemplatePool,
     ) -> Result<Hopformer> {
-        let config: HopformerConfig = match config {
-            Some(c) => c.clone(),
-            None => serde_json::from_str(store.metadata("config").ok_or_else(|| {
-                Error::format(
-                    store.source(),
-                    "no `config` metadata: pass the config explicitly",
-                )
-            })?)
-            .map_err(|e| Error::format(store.source(), format!("config metadata: {e}")))?,
+        let config = match config {
+            Some(c) => {
+                c.validate()?;
+                c.clone()
+            }
+            None => HopformerConfig::from_store(store)?,
         };
-        config.validate()?;
         let mut l = Loader::new(gpu, store, "");
         let object = Dinov2::load(&mut l, "object_backbone.", &config.object_backbone)?;
         let hand = WilorVit::load(&mut l, "hand_backbone.", &config.hand_backbone)?;
