@@ -27,6 +27,7 @@ mod object;
 mod object_pose;
 mod optim;
 mod patch_embed;
+mod pickle;
 mod plan;
 mod preprocess;
 mod prior;

@@ -3,6 +3,7 @@
 
 pub mod dense;
 pub mod mano;
+pub mod mano_pickle;
 pub mod model;
 pub mod rotations;
 pub mod synthetic;

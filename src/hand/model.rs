@@ -236,8 +236,16 @@ impl ManoModel {
         out
     }
 
-    /// Opens a MANO safetensors file (see `weights-format/MANO.md`).
+    /// Opens a MANO model: the official pickle (`MANO_RIGHT.pkl` / `MANO_LEFT.pkl`, read
+    /// directly, see [`super::mano_pickle`]) or a safetensors file (`weights-format/MANO.md`).
     pub fn open(path: impl AsRef<std::path::Path>, side: Side) -> Result<ManoModel> {
+        let path = path.as_ref();
+        let is_pickle = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("pkl") || e.eq_ignore_ascii_case("pickle"));
+        if is_pickle {
+            return Self::from_store(&super::mano_pickle::store(path)?, "", side);
+        }
         Self::from_store(&WeightStore::open(path)?, "", side)
     }
 }

@@ -3,3 +3,4 @@
 pub mod image;
 pub mod obj;
 pub mod overlay;
+pub mod pickle;

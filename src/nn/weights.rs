@@ -107,6 +107,19 @@ impl WeightStore {
         })
     }
 
+    /// A store built in memory (e.g. from another file format); `source` names it in errors.
+    pub fn from_tensors(
+        source: &str,
+        tensors: impl IntoIterator<Item = (String, HostTensor)>,
+        metadata: HashMap<String, String>,
+    ) -> WeightStore {
+        WeightStore {
+            source: source.to_string(),
+            tensors: tensors.into_iter().collect(),
+            metadata,
+        }
+    }
+
     /// The file (or other source) the tensors came from.
     pub fn source(&self) -> &str {
         &self.source
