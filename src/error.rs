@@ -11,32 +11,53 @@ pub enum Error {
     /// The device could not be created or was lost.
     Device(String),
     /// A shader failed to parse or validate, or a pipeline could not be created.
-    Shader { family: String, message: String },
+    Shader {
+        /// The kernel family (the shader file's name without `.wgsl`).
+        family: String,
+        /// What the parser, the validator or wgpu reported.
+        message: String,
+    },
     /// A tensor's shape does not match what an operation requires.
     Shape {
+        /// The tensor or argument at fault, by name.
         what: String,
+        /// The shape the operation requires.
         expected: String,
+        /// The shape it was given.
         got: String,
     },
     /// A tensor is larger than the adapter allows for one storage binding.
     TooLarge {
+        /// The tensor's name.
         tensor: String,
+        /// Bytes it needs.
         bytes: u64,
+        /// The adapter's limit in bytes.
         limit: u64,
+        /// Which wgpu limit: `max_storage_buffer_binding_size` or `max_buffer_size`.
         limit_name: &'static str,
     },
     /// An invalid argument that is neither a shape nor a size problem.
     Invalid(String),
     /// A file could not be read or written.
     Io {
+        /// The file.
         path: String,
+        /// The operating system's error.
         source: std::io::Error,
     },
     /// A file was read but its content is malformed (bad safetensors header, bad JSON, ...).
-    Format { path: String, message: String },
+    Format {
+        /// The file.
+        path: String,
+        /// What is wrong with its content.
+        message: String,
+    },
     /// Weights do not match a model: every problem found, one per line.
     Weights {
+        /// Where the weights came from (a file path or a model's name).
         source: String,
+        /// Every problem found (missing, unexpected, mis-shaped or non-finite tensors).
         problems: Vec<String>,
     },
 }

@@ -15,8 +15,11 @@ use crate::error::{Error, Result};
 /// How a tensor's elements are stored in its buffer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DType {
+    /// 32-bit float.
     F32,
+    /// IEEE 754 half precision, two per 32-bit word.
     F16,
+    /// bfloat16 (the top 16 bits of an f32), two per 32-bit word.
     BF16,
 }
 

@@ -30,8 +30,11 @@ pub const MAX_HEAD_DIM: usize = 256;
 /// `off + b·batch_stride + t·row_stride + h·dh + d`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Rows {
+    /// Element offset of column 0 of token 0 of batch 0.
     pub off: usize,
+    /// Elements between consecutive batch items.
     pub batch_stride: usize,
+    /// Elements between consecutive tokens.
     pub row_stride: usize,
 }
 
@@ -49,17 +52,23 @@ impl Rows {
 /// Shapes of one attention call.
 #[derive(Clone, Copy, Debug)]
 pub struct AttentionDesc {
+    /// Batch size B.
     pub batch: usize,
     /// Query tokens.
     pub t: usize,
     /// Key/value tokens.
     pub s: usize,
+    /// Number of heads H.
     pub heads: usize,
+    /// Channels per head dh (at most [`MAX_HEAD_DIM`]).
     pub head_dim: usize,
     /// Multiplies q·k before the softmax (usually 1/√head_dim).
     pub scale: f32,
+    /// Where the queries are.
     pub q: Rows,
+    /// Where the keys are.
     pub k: Rows,
+    /// Where the values are.
     pub v: Rows,
     /// Output `(b, t, h·dh + d)` at `b·batch_stride + t·row_stride + h·dh + d` (`off` ignored).
     pub out: Rows,

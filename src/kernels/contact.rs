@@ -26,11 +26,15 @@ const LOSS: KernelSpec = KernelSpec {
 /// A sparse [rows × cols] matrix in CSR form, applied to 3-vectors.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Csr {
+    /// Number of rows (outputs).
     pub rows: usize,
+    /// Number of columns (inputs).
     pub cols: usize,
     /// rows + 1 offsets into `index` / `weight`.
     pub start: Vec<u32>,
+    /// Column of each stored entry.
     pub index: Vec<u32>,
+    /// Weight of each stored entry.
     pub weight: Vec<f32>,
 }
 
@@ -125,10 +129,15 @@ impl Csr {
 /// A [`Csr`] on the device.
 #[derive(Clone, Debug)]
 pub struct CsrTensors {
+    /// Number of rows (outputs).
     pub rows: usize,
+    /// Number of columns (inputs).
     pub cols: usize,
+    /// [`Csr::start`] as u32 bits in an f32 tensor.
     pub start: Tensor,
+    /// [`Csr::index`] as u32 bits in an f32 tensor (one padding entry when empty).
     pub index: Tensor,
+    /// [`Csr::weight`] (one padding entry when empty).
     pub weight: Tensor,
 }
 

@@ -74,7 +74,7 @@ pub fn mul(plan: &mut PlanBuilder, a: Value, b: Value, out: Value) -> Result<()>
     periodic(plan, &MUL, a, b, out)
 }
 
-/// `out[i] = a[i] + b[i] · s[i % len(s)]`: a residual with layer-scale `s` [C].
+/// `out[i] = a[i] + b[i] · s[i % len(s)]`: a residual with layer-scale `s` \[C\].
 pub fn add_scaled(plan: &mut PlanBuilder, a: Value, b: Value, s: Value, out: Value) -> Result<()> {
     check_f32(plan, a, "input")?;
     check_f32(plan, s, "scale")?;

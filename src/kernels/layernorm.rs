@@ -27,7 +27,7 @@ const ROWS: KernelSpec = KernelSpec {
     bindings: BINDINGS,
 };
 
-/// `out = (x − mean) / sqrt(var + eps) · gamma + beta` per row; `gamma`, `beta` [C] f32.
+/// `out = (x − mean) / sqrt(var + eps) · gamma + beta` per row; `gamma`, `beta` \[C\] f32.
 pub fn layernorm(
     plan: &mut PlanBuilder,
     x: Value,

@@ -25,18 +25,26 @@ const TRANSPOSE: KernelSpec = KernelSpec {
 /// A strided block: element `(z, r, c)` at `off + z·batch_stride + r·row_stride + c`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Block {
+    /// Element offset of element (0, 0, 0).
     pub off: usize,
+    /// Elements between consecutive `z`.
     pub batch_stride: usize,
+    /// Elements between consecutive rows.
     pub row_stride: usize,
 }
 
 /// A `batch × rows × cols` block copy between two strided layouts.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CopyDesc {
+    /// Number of blocks (`z` extent).
     pub batch: usize,
+    /// Rows per block.
     pub rows: usize,
+    /// Contiguous elements per row.
     pub cols: usize,
+    /// Layout in the source.
     pub from: Block,
+    /// Layout in the destination.
     pub to: Block,
 }
 

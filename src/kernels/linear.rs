@@ -102,7 +102,7 @@ impl LinearVariant {
     }
 }
 
-/// `out = x · Wᵀ + b` for `x` [..., K], `w` [N, K] (f32, f16 or bf16), `b` [N], `out` [..., N],
+/// `out = x · Wᵀ + b` for `x` [..., K], `w` [N, K] (f32, f16 or bf16), `b` \[N\], `out` [..., N],
 /// with the adapter's variant.
 pub fn linear(
     plan: &mut PlanBuilder,

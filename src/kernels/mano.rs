@@ -101,8 +101,8 @@ pub fn pose_features(
     plan.dispatch(&FEATURES, &[], &params(t, batch, false)?, &[out, rot], g)
 }
 
-/// `rot` [B,16,9], rest `joints` [B,16,3] → `transforms` [B,16,12] (A_j, 3×4 row-major) and
-/// `posed` [B,16,3].
+/// `rot` [B, 16, 9], rest `joints` [B, 16, 3] → `transforms` [B, 16, 12] (A_j, 3×4 row-major) and
+/// `posed` [B, 16, 3].
 pub fn kinematic_chain(
     plan: &mut PlanBuilder,
     t: &ManoTopology,
@@ -151,9 +151,9 @@ pub fn pack_skin_weights(dense: &[f32]) -> Vec<f32> {
     out
 }
 
-/// Linear blend skinning: `v_posed` [B,V,3], `transforms` [B,16,12], `weights` [V,33] packed
+/// Linear blend skinning: `v_posed` [B, V, 3], `transforms` [B, 16, 12], `weights` [V, 33] packed
 /// by [`pack_skin_weights`],
-/// `transl` [B,3] → `out` [B,V,3].
+/// `transl` [B, 3] → `out` [B, V, 3].
 #[allow(clippy::too_many_arguments)]
 pub fn skin(
     plan: &mut PlanBuilder,
@@ -180,7 +180,7 @@ pub fn skin(
     )
 }
 
-/// `posed` [B,16,3] + `transl` [B,3] → `out` [B,16,3].
+/// `posed` [B, 16, 3] + `transl` [B, 3] → `out` [B, 16, 3].
 pub fn finish_joints(
     plan: &mut PlanBuilder,
     t: &ManoTopology,
@@ -202,7 +202,7 @@ pub fn finish_joints(
     )
 }
 
-/// `joints` [B,16,3] (translated), `vertices` [B,V,3] → `out` [B,21,3] in `t.order`.
+/// `joints` [B, 16, 3] (translated), `vertices` [B, V, 3] → `out` [B, 21, 3] in `t.order`.
 pub fn keypoints(
     plan: &mut PlanBuilder,
     t: &ManoTopology,

@@ -3,7 +3,7 @@
 //! atomic-free dispatches plus one Linear (recorded by `hand::mano`):
 //!
 //! 1. [`joint_grads`]: ∂L/∂A_j = Σ_i w_ij g_i ⊗ [v_posed_i; 1] per joint (3×4), and Σ_i g_i,
-//! 2. [`v_posed_grad`]: ∂L/∂v_posed_i = (Σ_j w_ij A_j[:3,:3])ᵀ g_i per vertex,
+//! 2. [`v_posed_grad`]: ∂L/∂v_posed_i = (Σ_j w_ij A_j[:3, :3])ᵀ g_i per vertex,
 //! 3. ∂L/∂pose_features = posedirsᵀ · ∂L/∂v_posed (a Linear with posedirsᵀ [135, 3V]),
 //! 4. [`pose_grads`]: per hand, back through the kinematic chain and Rodrigues.
 //!
@@ -93,7 +93,7 @@ pub fn pack_skin_weights_by_joint(dense: &[f32]) -> Vec<f32> {
     starts
 }
 
-/// `grad_vertices` [B,V,3], `v_posed` [B,V,3], `weights_by_joint` from
+/// `grad_vertices` [B, V, 3], `v_posed` [B, V, 3], `weights_by_joint` from
 /// [`pack_skin_weights_by_joint`] → `out` [B, 17, 12]: rows 0..16 are ∂L/∂A_j (3×4 row-major,
 /// the layout of `mano::kinematic_chain`'s transforms), row 16 holds Σ_i g_i in its first
 /// three values and zeros after.
@@ -132,8 +132,8 @@ pub fn joint_grads(
     )
 }
 
-/// `grad_vertices` [B,V,3], `transforms` [B,16,12] (the forward's A_j), `weights` [V,33]
-/// packed by `mano::pack_skin_weights` → `out` = ∂L/∂v_posed [B,V,3].
+/// `grad_vertices` [B, V, 3], `transforms` [B, 16, 12] (the forward's A_j), `weights` [V, 33]
+/// packed by `mano::pack_skin_weights` → `out` = ∂L/∂v_posed [B, V, 3].
 pub fn v_posed_grad(
     plan: &mut PlanBuilder,
     t: &ManoTopology,
@@ -158,12 +158,12 @@ pub fn v_posed_grad(
     )
 }
 
-/// Per hand, from `grad_transforms` [B,17,12] ([`joint_grads`]), `grad_features` =
-/// ∂L/∂pose_features [B,135], the rest `joints` [B,16,3], the axis-angle `full_pose` [B,48]
+/// Per hand, from `grad_transforms` [B, 17, 12] ([`joint_grads`]), `grad_features` =
+/// ∂L/∂pose_features [B, 135], the rest `joints` [B, 16, 3], the axis-angle `full_pose` [B, 48]
 /// (radians, hands_mean included when the forward added it) and optionally
-/// `grad_joints` = ∂L/∂joints [B,16,3] → `grad_global_orient` [B,3], `grad_hand_pose` =
-/// ∂L/∂full_pose[3..48] [B,45] (equal to ∂L/∂hand_pose: the mean is a constant offset) and
-/// `grad_transl` [B,3].
+/// `grad_joints` = ∂L/∂joints [B, 16, 3] → `grad_global_orient` [B, 3], `grad_hand_pose` =
+/// ∂L/∂full_pose[3..48] [B, 45] (equal to ∂L/∂hand_pose: the mean is a constant offset) and
+/// `grad_transl` [B, 3].
 #[allow(clippy::too_many_arguments)]
 pub fn pose_grads(
     plan: &mut PlanBuilder,
@@ -261,7 +261,7 @@ pub mod cpu {
         out
     }
 
-    /// ∂L/∂pose_features [135] = posedirsᵀ · ∂L/∂v_posed, posedirs [3V × 135] row-major.
+    /// ∂L/∂pose_features \[135\] = posedirsᵀ · ∂L/∂v_posed, posedirs [3V × 135] row-major.
     pub fn pose_feature_grad(posedirs: &[f64], grad_v_posed: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; 135];
         for (i, &d) in grad_v_posed.iter().enumerate() {
@@ -326,7 +326,7 @@ pub mod cpu {
         }
     }
 
-    /// ∂L/∂θ for R = Rodrigues(θ) (row-major) from G = ∂L/∂R [9]:
+    /// ∂L/∂θ for R = Rodrigues(θ) (row-major) from G = ∂L/∂R \[9\]:
     /// θ (−s tr G + dc θᵀGθ + ds θ·w) + c1 (G + Gᵀ) θ + s w, w = (G21 − G12, G02 − G20,
     /// G10 − G01).
     pub fn rodrigues_backward(v: [f64; 3], g: &[f64; 9]) -> [f64; 3] {
@@ -344,9 +344,9 @@ pub mod cpu {
         [0, 1, 2].map(|i| k * v[i] + c1 * (gv[i] + gtv[i]) + s * w[i])
     }
 
-    /// Gradients of one hand: (∂L/∂full_pose [48], ∂L/∂transl [3]) from ∂L/∂A [17 × 12]
-    /// ([`joint_grads`]), ∂L/∂pose_features [135], the rest joints [16 × 3], the axis-angle
-    /// full pose [48] and optionally ∂L/∂joints [16 × 3].
+    /// Gradients of one hand: (∂L/∂full_pose \[48\], ∂L/∂transl \[3\]) from ∂L/∂A [17 × 12]
+    /// ([`joint_grads`]), ∂L/∂pose_features \[135\], the rest joints [16 × 3], the axis-angle
+    /// full pose \[48\] and optionally ∂L/∂joints [16 × 3].
     pub fn pose_grads(
         t: &ManoTopology,
         grad_a: &[f64],

@@ -24,7 +24,7 @@ const GRAD: KernelSpec = KernelSpec {
 };
 
 /// `alpha`, `target`, `hand`, `occluder` [H, W] → `g_alpha` [H, W] = ∂(L_iou + λ L_c)/∂α and
-/// `losses` [2] = (L_iou, L_c). Two dispatches; no readback.
+/// `losses` \[2\] = (L_iou, L_c). Two dispatches; no readback.
 #[allow(clippy::too_many_arguments)]
 pub fn mask_loss(
     plan: &mut PlanBuilder,
@@ -58,14 +58,18 @@ pub fn mask_loss(
 /// Batch and image size of [`mask_loss_batch`].
 #[derive(Clone, Copy, Debug)]
 pub struct MaskShape {
+    /// Silhouettes B.
     pub batch: usize,
+    /// Image width W in pixels.
     pub width: usize,
+    /// Image height H in pixels.
     pub height: usize,
 }
 
 /// The target masks [H, W], shared by every silhouette of the batch (values in [0, 1]).
 #[derive(Clone, Copy, Debug)]
 pub struct Masks {
+    /// The mask the silhouette should match.
     pub target: Value,
     /// Subtracted from the silhouette (clamped at 0): zeros when rendering the hand itself.
     pub hand: Value,

@@ -29,9 +29,13 @@ const TILE: usize = 32;
 /// row·row_stride + col` (all in elements).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Strides {
+    /// Element offset of element (0, 0) of the first matrix.
     pub off: usize,
+    /// Elements between consecutive rows.
     pub row_stride: usize,
+    /// Elements between consecutive matrices of the outer batch index.
     pub batch_outer: usize,
+    /// Elements between consecutive matrices of the inner batch index.
     pub batch_inner: usize,
 }
 
@@ -67,14 +71,23 @@ pub enum BLayout {
 /// A batched product: `batch_outer · batch_inner` products of `[m, k] · op(B) → [m, n]`.
 #[derive(Clone, Copy, Debug)]
 pub struct MatmulDesc {
+    /// Rows of A and C.
     pub m: usize,
+    /// Columns of C (rows of B for [`BLayout::NK`], columns for [`BLayout::KN`]).
     pub n: usize,
+    /// The contracted dimension: columns of A.
     pub k: usize,
+    /// Number of outer batch indices (e.g. the batch).
     pub batch_outer: usize,
+    /// Number of inner batch indices (e.g. attention heads).
     pub batch_inner: usize,
+    /// Whether B is stored `[N, K]` or `[K, N]`.
     pub b_layout: BLayout,
+    /// Strides of A (`[m, k]` matrices).
     pub a: Strides,
+    /// Strides of B (`[n, k]` or `[k, n]` matrices, per `b_layout`).
     pub b: Strides,
+    /// Strides of C (`[m, n]` matrices).
     pub c: Strides,
     /// Element offset of the bias in its tensor (when a bias is given).
     pub bias_off: usize,

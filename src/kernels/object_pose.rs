@@ -19,12 +19,14 @@ const SPEC: KernelSpec = KernelSpec {
 /// The hinge: a point on it and its unit axis (metres, canonical frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hinge {
+    /// A point on the hinge axis.
     pub pivot: [f32; 3],
+    /// The hinge's unit direction (the articulation angle turns about it).
     pub axis: [f32; 3],
 }
 
-/// `points` [N, 3], `top` [N] (non-zero: articulated part), `rot` [B, 9] row-major, `transl`
-/// [B, 3], `angle` [B] radians → `out` [B, N, 3].
+/// `points` [N, 3], `top` \[N\] (non-zero: articulated part), `rot` [B, 9] row-major, `transl`
+/// [B, 3], `angle` \[B\] radians → `out` [B, N, 3].
 #[allow(clippy::too_many_arguments)]
 pub fn pose(
     plan: &mut PlanBuilder,

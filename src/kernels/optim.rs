@@ -37,8 +37,8 @@ fn ln_beta(beta: f32) -> f32 {
 }
 
 /// One Adam step (PyTorch semantics, see the module docs) for `params` [B, P], updated in place
-/// from `grads` [B, P]. `lr` [P] holds per-parameter learning rates (0 freezes a parameter);
-/// `moments` [B, P, 2] holds (m, v), zeroed by the caller before the first step; `step` [1] is
+/// from `grads` [B, P]. `lr` \[P\] holds per-parameter learning rates (0 freezes a parameter);
+/// `moments` [B, P, 2] holds (m, v), zeroed by the caller before the first step; `step` \[1\] is
 /// the number of completed steps as a u32 bit pattern in an f32 tensor (zero it with the
 /// moments), only read here — advance it with [`adam_tick`]. Requires 0 ≤ β1, β2 < 1 and ε ≥ 0.
 #[allow(clippy::too_many_arguments)]
@@ -107,7 +107,7 @@ pub fn adam(
     plan.dispatch(&ADAM, &[], &p, &[params, moments, grads, lr, step], g)
 }
 
-/// Increments `step` [1] (a u32 bit pattern in an f32 tensor) on the device. Record it once per
+/// Increments `step` \[1\] (a u32 bit pattern in an f32 tensor) on the device. Record it once per
 /// optimisation step, after every [`adam`] of that step.
 pub fn adam_tick(plan: &mut PlanBuilder, step: Value) -> Result<()> {
     check_step(plan, step)?;
@@ -122,7 +122,7 @@ pub fn step_bits(step: u32) -> f32 {
 /// CPU twin (f64).
 pub mod cpu {
     /// One Adam step over `params` [B, P] (see the module docs): `step` completed steps so
-    /// far, `lr` [P], `moments` [B, P, 2] = (m, v), updated in place.
+    /// far, `lr` \[P\], `moments` [B, P, 2] = (m, v), updated in place.
     #[allow(clippy::too_many_arguments)]
     pub fn adam(
         beta1: f64,

@@ -78,7 +78,7 @@ pub fn im2col(
     plan.dispatch(&IM2COL, &[], &p, &[cols, image], g)
 }
 
-/// Patch embedding: `image` [B, C, H, W], `weight` [D, C, p, p] (or [D, C·p·p]), `bias` [D]
+/// Patch embedding: `image` [B, C, H, W], `weight` [D, C, p, p] (or [D, C·p·p]), `bias` \[D\]
 /// → `out` [B, gh·gw, D], the image zero-padded by `padding` on every side (torch
 /// `Conv2d(C, D, kernel_size=p, stride=p, padding=padding)`). Uses an intermediate for the
 /// im2col matrix.

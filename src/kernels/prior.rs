@@ -17,11 +17,14 @@ const PRIOR: KernelSpec = KernelSpec {
     bindings: &[U, W, W, R, R, R, R],
 };
 
-/// The tensors of one prior: `reference` [P] or [B, P], `quad` and `norm` weights [P].
+/// The tensors of one prior: `reference` \[P\] or [B, P], `quad` and `norm` weights \[P\].
 #[derive(Clone, Copy, Debug)]
 pub struct Prior {
+    /// Reference values r, \[P\] (shared) or [B, P] (per hypothesis).
     pub reference: Value,
+    /// Weights q of the quadratic term, \[P\].
     pub quad: Value,
+    /// Weights n of the norm term, \[P\].
     pub norm: Value,
 }
 
@@ -92,6 +95,7 @@ fn prior_count(plan: &PlanBuilder, prior: &Prior) -> Result<usize> {
 
 /// CPU twin (f64): (L_quad, L_norm, ∂(L_quad + L_norm)/∂θ) for one hypothesis.
 pub mod cpu {
+    /// (L_quad, L_norm, ∂(L_quad + L_norm)/∂θ) of one hypothesis; all slices have length P.
     pub fn param_prior(
         params: &[f64],
         reference: &[f64],

@@ -27,12 +27,19 @@ const SPEC_AA: KernelSpec = KernelSpec {
 /// `scale_factor=` (older transformers DINOv2 did the latter).
 #[derive(Clone, Copy, Debug)]
 pub struct ResizeDesc {
+    /// Input grid height (cells).
     pub h_in: usize,
+    /// Input grid width (cells).
     pub w_in: usize,
+    /// Output grid height (cells).
     pub h_out: usize,
+    /// Output grid width (cells).
     pub w_out: usize,
+    /// Channels per cell (the innermost dimension).
     pub channels: usize,
+    /// Input rows per output row (`scale` of the mapping above).
     pub scale_h: f32,
+    /// Input columns per output column.
     pub scale_w: f32,
     /// torch's `antialias=True` path (a = −0.5, truncated and renormalised taps).
     pub antialias: bool,

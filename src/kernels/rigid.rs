@@ -199,7 +199,7 @@ pub mod cpu {
         }
     }
 
-    /// `points` [N, 3] → [N, 3] = exp(params[9]) · R(params[0..6]) · p + params[6..9].
+    /// `points` [N, 3] → [N, 3] = `exp(params[9]) · R(params[0..6]) · p + params[6..9]`.
     pub fn rigid_forward(params: &[f64; 10], points: &[f64]) -> Vec<f64> {
         let r = rot6d_to_matrix(params[..6].try_into().expect("6 values"));
         let s = params[9].exp();

@@ -55,9 +55,13 @@ pub const MAX_FACES_PER_PIXEL: usize = 128;
 /// per-pixel state.
 #[derive(Clone, Copy, Debug)]
 pub struct SoftForward {
+    /// The forward's camera and rasteriser constants.
     pub params: SoftParams,
+    /// Meshes B.
     pub batch: usize,
+    /// The forward's `vertices` [B, V, 3] (camera frame, metres).
     pub vertices: Value,
+    /// The forward's `faces` (u32 words, see `kernels::sdf::face_words`).
     pub faces: Value,
     /// [B, F, 12]: the face records of the forward's binning (`soft_bin::Bins::records`).
     pub records: Value,
@@ -81,7 +85,7 @@ pub fn soft_silhouette(
 
 /// B meshes sharing one face list: `vertices` [B, V, 3] → `alpha` [B, H, W], in one dispatch
 /// per pass (bin, scan, fill, rasterise, pixels with more than k candidates). Returns the
-/// handle that [`soft_backward_batch`] takes.
+/// handle that [`soft_backward_batch`](super::soft_grad::soft_backward_batch) takes.
 pub fn soft_silhouette_batch(
     plan: &mut PlanBuilder,
     s: &SoftParams,
@@ -174,7 +178,8 @@ pub fn hard_mask(
 }
 
 /// For each vertex, the (face · 3 + corner) slots where it appears, as CSR (`start` has V + 1
-/// entries) — both as u32 words in f32 tensors for [`soft_backward`].
+/// entries) — both as u32 words in f32 tensors for
+/// [`soft_backward`](super::soft_grad::soft_backward).
 pub fn vertex_corners(faces: &[[u32; 3]], num_verts: usize) -> (Vec<f32>, Vec<f32>) {
     let mut lists = vec![Vec::new(); num_verts];
     for (f, tri) in faces.iter().enumerate() {

@@ -84,7 +84,9 @@ pub struct Bins {
     pub lists: Value,
     /// Tile columns and rows.
     pub tiles: [usize; 2],
+    /// List entries per mesh in `lists`.
     pub capacity: usize,
+    /// Meshes B.
     pub batch: usize,
     /// The parameter block the soft kernels read for these bins.
     pub params: Vec<u8>,

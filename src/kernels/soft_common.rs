@@ -13,15 +13,20 @@ pub const COMMON_SOURCE: &str = include_str!("../../shaders/soft_common.wgsl");
 /// The camera and rasteriser constants the kernels read.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SoftParams {
+    /// Image width W in pixels.
     pub width: usize,
+    /// Image height H in pixels.
     pub height: usize,
+    /// Nearest candidate faces blended per pixel (PyTorch3D's `faces_per_pixel`), at most
+    /// [`super::soft::MAX_FACES_PER_PIXEL`].
     pub faces_per_pixel: usize,
     /// fx, fy, cx, cy in pixels.
     pub k: [f32; 4],
     /// NDC units per pixel, 2 / min(H, W).
     pub scale: f32,
-    /// σ and blur radius in squared NDC units.
+    /// σ of the sigmoid over the signed squared distance to a face, in squared NDC units.
     pub sigma: f32,
+    /// Blur radius in squared NDC units: faces this close to a pixel are candidates.
     pub blur: f32,
     /// Entries per mesh in the screen-tile face lists; `None` for
     /// [`super::soft_bin::default_capacity`]. Tiles whose list does not fit are searched over

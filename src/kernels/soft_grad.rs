@@ -36,7 +36,7 @@ const VERTEX_GRAD: KernelSpec = KernelSpec {
     bindings: &[U, W, X, X, X, R, R, R, R],
 };
 
-/// ∂L/∂vertices [V, 3] for L = Σ `g_alpha`[pixel] · α[pixel] (`g_alpha` [H, W]), with the CSR
+/// ∂L/∂vertices [V, 3] for L = Σ `g_alpha`\[pixel\] · α\[pixel\] (`g_alpha` [H, W]), with the CSR
 /// from [`super::soft::vertex_corners`]. Runs the forward itself (its α is dropped); to reuse a
 /// forward, use [`soft_backward_batch`].
 #[allow(clippy::too_many_arguments)]
