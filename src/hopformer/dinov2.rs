@@ -25,24 +25,37 @@ use crate::nn::{LayerNorm, Linear, Mlp, MultiHeadAttention};
 /// The `config.json` keys that matter (transformers' names).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Dinov2Config {
+    /// Token width D (`hidden_size`).
     pub hidden_size: usize,
+    /// Number of transformer blocks (`num_hidden_layers`).
     pub num_hidden_layers: usize,
+    /// Attention heads per block (`num_attention_heads`); must divide `hidden_size`.
     pub num_attention_heads: usize,
     #[serde(default = "default_ratio")]
+    /// Feed-forward width over D before SwiGLU rounding (`mlp_ratio`, default 4); see
+    /// [`Dinov2Config::ffn_hidden`].
     pub mlp_ratio: f64,
+    /// Patch side in pixels (`patch_size`, 14 for the released models).
     pub patch_size: usize,
+    /// Input side in pixels the position embeddings were trained for (`image_size`).
     pub image_size: usize,
     #[serde(default = "default_channels")]
+    /// Input image channels (`num_channels`, default 3).
     pub num_channels: usize,
     #[serde(default = "default_eps")]
+    /// ε of every LayerNorm (`layer_norm_eps`, default 1e-6).
     pub layer_norm_eps: f32,
     #[serde(default)]
+    /// SwiGLU feed-forward instead of the MLP (`use_swiglu_ffn`; DINOv2-g uses it).
     pub use_swiglu_ffn: bool,
     #[serde(default = "default_act")]
+    /// Activation of the MLP (`hidden_act`, default `"gelu"`).
     pub hidden_act: String,
     #[serde(default = "default_true")]
+    /// Whether the query, key and value projections have biases (`qkv_bias`, default true).
     pub qkv_bias: bool,
     #[serde(default)]
+    /// Register tokens R after the CLS token (`num_register_tokens`, 0 without registers).
     pub num_register_tokens: usize,
     /// `dinov2` or `dinov2_with_registers`; they interpolate position embeddings differently.
     #[serde(default = "default_model_type")]
@@ -208,10 +221,11 @@ impl Dinov2Config {
 /// DINOv2 on the device.
 #[derive(Clone, Debug)]
 pub struct Dinov2 {
+    /// The configuration the weights were loaded with.
     pub config: Dinov2Config,
     patch_weight: Tensor,
     patch_bias: Tensor,
-    /// CLS token + its position embedding [D].
+    /// CLS token + its position embedding \[D\].
     cls: Tensor,
     /// Patch position embeddings [g·g, D].
     pos: Tensor,

@@ -41,12 +41,17 @@ pub struct HeadConfig {
     pub object_tokens: usize,
     /// Decoder width.
     pub width: usize,
+    /// Attention heads of the decoder; must divide `width`.
     pub heads: usize,
+    /// Feed-forward width of the decoder layers.
     pub ffn: usize,
+    /// Number of decoder layers L.
     pub layers: usize,
     #[serde(default)]
+    /// Pre-norm decoder layers (`true`) or post-norm (`false`, torch's default).
     pub norm_first: bool,
     #[serde(default = "default_act")]
+    /// Activation of the decoder's feed-forward: `"gelu"` (default), `"relu"` or `"silu"`.
     pub activation: String,
     /// Hidden width of the hand-token MLP.
     pub hand_mlp_hidden: usize,
@@ -55,8 +60,10 @@ pub struct HeadConfig {
     pub aggregation_hidden: Option<usize>,
     /// Hidden width of every per-token head MLP.
     pub head_hidden: usize,
+    /// Number of object classes (the class head's outputs).
     pub num_classes: usize,
     #[serde(default = "default_eps")]
+    /// ε of every LayerNorm of the head (default 1e-5).
     pub layer_norm_eps: f32,
 }
 
@@ -92,6 +99,7 @@ pub struct HeadOutputs {
 /// The head on the device.
 #[derive(Clone, Debug)]
 pub struct HopformerHead {
+    /// The configuration the weights were loaded with.
     pub config: HeadConfig,
     hand_mlp: Mlp,
     w_o: Linear,

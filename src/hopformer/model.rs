@@ -29,8 +29,11 @@ use crate::object::TemplatePool;
 pub struct HopformerConfig {
     /// `tiny`, `full`, or a user name.
     pub name: String,
+    /// Configuration of the object backbone (DINOv2).
     pub object_backbone: Dinov2Config,
+    /// Configuration of the hand backbone (WiLoR's ViT).
     pub hand_backbone: WilorVitConfig,
+    /// Configuration of the HOPformer head.
     pub head: HeadConfig,
     /// Object view size in pixels (224 → 16 × 16 patch tokens for DINOv2/14).
     pub object_input: usize,
@@ -105,24 +108,31 @@ impl HopformerConfig {
 
 /// The model on the device, with the hand models and the template pool it poses.
 pub struct Hopformer {
+    /// The configuration the model was loaded with.
     pub config: HopformerConfig,
     object: Dinov2,
     hand: WilorVit,
     head: HopformerHead,
     mano: [ManoLayer; 2],
     templates: Vec<ObjectPoser>,
+    /// Vertex count of each class's template, in `config.classes` order.
     pub template_vertices: Vec<usize>,
 }
 
 /// Values of a compiled inference plan.
 #[derive(Clone, Debug)]
 pub struct InferenceValues {
+    /// The raw head outputs.
     pub head: HeadOutputs,
+    /// Class probabilities [1, num_classes] (softmax of the class logits).
     pub class_probs: Value,
-    /// Right, left: vertices [1, 778, 3], keypoints [1, 21, 3], translation [1, 3].
+    /// Right, left: MANO vertices [1, 778, 3] (camera frame, metres).
     pub hand_vertices: [Value; 2],
+    /// Right, left: 21 keypoints [1, 21, 3] (camera frame, metres, OpenPose order).
     pub hand_keypoints: [Value; 2],
+    /// Right, left: translation [1, 3] from the weak-perspective camera (camera frame, metres).
     pub hand_translation: [Value; 2],
+    /// Object translation [1, 3] from its weak-perspective camera (camera frame, metres).
     pub object_translation: Value,
     /// Per class: posed template vertices [1, V, 3].
     pub object_vertices: Vec<Value>,
@@ -133,10 +143,14 @@ pub struct InferenceValues {
 /// A compiled forward for one image size and crop; rewrite the image with
 /// [`InferencePlan::set_image`] and run again.
 pub struct InferencePlan {
+    /// The compiled plan.
     pub plan: Plan,
+    /// The values it keeps, to [`InferencePlan::read`] after a run.
     pub values: InferenceValues,
     image: Tensor,
+    /// Image width in pixels the plan was compiled for.
     pub width: usize,
+    /// Image height in pixels the plan was compiled for.
     pub height: usize,
     /// The crop square in image pixels: (x0, y0, side).
     pub crop: (f32, f32, f32),
@@ -465,9 +479,11 @@ impl InferencePlan {
 pub struct HostOutputs {
     /// Raw head outputs in [`TOKEN_HEADS`] order.
     pub head: Vec<Vec<f32>>,
+    /// Class probabilities \[num_classes\].
     pub class_probs: Vec<f32>,
-    /// Right, left: [778 × 3] and [21 × 3].
+    /// Right, left: MANO vertices [778 × 3] (camera frame, metres).
     pub hand_vertices: [Vec<f32>; 2],
+    /// Right, left: keypoints [21 × 3] (camera frame, metres, OpenPose order).
     pub hand_keypoints: [Vec<f32>; 2],
     /// Per class: [V × 3].
     pub object_vertices: Vec<Vec<f32>>,

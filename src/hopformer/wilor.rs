@@ -279,6 +279,7 @@ struct ManoPart {
 /// The hand backbone on the device.
 #[derive(Clone, Debug)]
 pub struct WilorVit {
+    /// The configuration the weights were loaded with.
     pub config: WilorVitConfig,
     patch_weight: Tensor,
     patch_bias: Tensor,

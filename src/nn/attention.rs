@@ -19,16 +19,21 @@ enum Projection {
 /// Multi-head attention over `[B, T, D]` inputs.
 #[derive(Clone, Debug)]
 pub struct MultiHeadAttention {
+    /// Model width D.
     pub dim: usize,
+    /// Number of heads; D / heads channels each.
     pub heads: usize,
     proj: Projection,
+    /// Output projection `[D, D]`.
     pub out_proj: Linear,
 }
 
 /// Which attention a module will be used for; decides the projection layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AttentionKind {
+    /// Queries, keys and values from the same tokens (packed `[3D, D]` projection).
     SelfAttention,
+    /// Queries from one sequence, keys and values from another (split projections).
     CrossAttention,
 }
 

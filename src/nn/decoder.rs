@@ -14,11 +14,16 @@ use crate::kernels::elementwise;
 /// Hyper-parameters, named as torch's constructor arguments.
 #[derive(Clone, Debug, Deserialize)]
 pub struct DecoderConfig {
+    /// Model width D (torch's `d_model`).
     pub d_model: usize,
+    /// Number of attention heads (`nhead`); must divide `d_model`.
     pub nhead: usize,
+    /// Hidden width of the feed-forward block (`dim_feedforward`).
     pub dim_feedforward: usize,
+    /// Number of stacked decoder layers (`num_layers`).
     pub num_layers: usize,
     #[serde(default = "default_eps")]
+    /// ε of every LayerNorm (`layer_norm_eps`, torch's default 1e-5).
     pub layer_norm_eps: f32,
     /// `"relu"` (torch's default) or `"gelu"`.
     #[serde(default = "default_act")]
@@ -41,12 +46,19 @@ fn default_act() -> String {
 /// One decoder layer.
 #[derive(Clone, Debug)]
 pub struct DecoderLayer {
+    /// Self-attention over the target tokens (`self_attn.`).
     pub self_attn: MultiHeadAttention,
+    /// Cross-attention from the target tokens to the memory (`multihead_attn.`).
     pub cross_attn: MultiHeadAttention,
+    /// Feed-forward block `linear2(act(linear1(x)))`.
     pub ffn: Mlp,
+    /// LayerNorm of the self-attention sub-block (`norm1.`).
     pub norm1: LayerNorm,
+    /// LayerNorm of the cross-attention sub-block (`norm2.`).
     pub norm2: LayerNorm,
+    /// LayerNorm of the feed-forward sub-block (`norm3.`).
     pub norm3: LayerNorm,
+    /// Pre-norm (`true`) or post-norm (`false`), as [`DecoderConfig::norm_first`].
     pub norm_first: bool,
 }
 
@@ -131,8 +143,11 @@ impl DecoderLayer {
 /// The decoder stack with its optional final LayerNorm.
 #[derive(Clone, Debug)]
 pub struct TransformerDecoder {
+    /// The hyper-parameters the stack was loaded with.
     pub config: DecoderConfig,
+    /// The decoder layers, in order.
     pub layers: Vec<DecoderLayer>,
+    /// The final LayerNorm (`norm.`), when [`DecoderConfig::final_norm`].
     pub norm: Option<LayerNorm>,
 }
 

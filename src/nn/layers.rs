@@ -9,12 +9,14 @@ use crate::kernels::layernorm;
 /// torch `nn.Linear`: `y = x · Wᵀ + b`, W `[out, in]` (f32, f16 or bf16), b `[out]` f32.
 #[derive(Clone, Debug)]
 pub struct Linear {
+    /// Weight W `[out, in]` (f32, f16 or bf16).
     pub weight: Tensor,
+    /// Bias b `[out]` (f32), if the layer has one.
     pub bias: Option<Tensor>,
 }
 
 impl Linear {
-    /// Loads `{prefix}weight` [out, in] and, when `bias`, `{prefix}bias` [out].
+    /// Loads `{prefix}weight` [out, in] and, when `bias`, `{prefix}bias` \[out\].
     pub fn load(
         l: &mut Loader,
         prefix: &str,
@@ -58,13 +60,16 @@ impl Linear {
 /// torch `nn.LayerNorm` over the last axis, affine.
 #[derive(Clone, Debug)]
 pub struct LayerNorm {
+    /// Scale γ `[dim]` (f32).
     pub weight: Tensor,
+    /// Shift β `[dim]` (f32).
     pub bias: Tensor,
+    /// ε added to the variance.
     pub eps: f32,
 }
 
 impl LayerNorm {
-    /// Loads `{prefix}weight` and `{prefix}bias`, both [dim].
+    /// Loads `{prefix}weight` and `{prefix}bias`, both \[dim\].
     pub fn load(l: &mut Loader, prefix: &str, dim: usize, eps: f32) -> Result<LayerNorm> {
         Ok(LayerNorm {
             weight: l.f32(&format!("{prefix}weight"), &[dim])?,
@@ -86,8 +91,11 @@ impl LayerNorm {
 /// `fc2(act(fc1(x)))`, torch's feed-forward block (dropout is identity at inference).
 #[derive(Clone, Debug)]
 pub struct Mlp {
+    /// First projection `[in] → [hidden]`.
     pub fc1: Linear,
+    /// Second projection `[hidden] → [out]`.
     pub fc2: Linear,
+    /// Activation between the two projections.
     pub act: Activation,
 }
 

@@ -14,7 +14,12 @@ pub enum FeedForward {
     /// `fc2(act(fc1(x)))`.
     Mlp(Mlp),
     /// `w_out(silu(gate) ⊙ up)` with `w_in` = [gate; up] fused along the output axis.
-    SwiGlu { w_in: Linear, w_out: Linear },
+    SwiGlu {
+        /// Fused gate and up projections `[2H, D]`: rows 0..H the gate, H..2H the up.
+        w_in: Linear,
+        /// Down projection `[D, H]`.
+        w_out: Linear,
+    },
 }
 
 impl FeedForward {
@@ -39,11 +44,17 @@ impl FeedForward {
 /// One pre-norm transformer block.
 #[derive(Clone, Debug)]
 pub struct VitBlock {
+    /// LayerNorm before attention.
     pub norm1: LayerNorm,
+    /// Self-attention.
     pub attn: MultiHeadAttention,
+    /// Layer-scale of the attention branch `[D]`, if any.
     pub layer_scale1: Option<Tensor>,
+    /// LayerNorm before the feed-forward.
     pub norm2: LayerNorm,
+    /// The feed-forward (MLP or SwiGLU).
     pub ffn: FeedForward,
+    /// Layer-scale of the feed-forward branch `[D]`, if any.
     pub layer_scale2: Option<Tensor>,
 }
 

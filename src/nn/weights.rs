@@ -15,7 +15,9 @@ use crate::gpu::{bf16_to_f32, f16_to_f32, DType, Gpu, Tensor};
 /// One tensor as stored in the file.
 #[derive(Clone, Debug)]
 pub struct HostTensor {
+    /// Shape as stored.
     pub shape: Vec<usize>,
+    /// Storage dtype (f32, f16 or bf16).
     pub dtype: DType,
     /// Little-endian element bytes.
     pub bytes: Vec<u8>,
