@@ -30,7 +30,7 @@ pub enum HandPose {
     Pca(usize),
     /// Rotation matrices [15, 3, 3] row-major; `global_orient` [3, 3]. No mean is added.
     Matrices,
-    /// PyTorch3D 6D (first two rows) [15, 6]; `global_orient` [6]. No mean is added.
+    /// PyTorch3D 6D (first two rows) [15, 6]; `global_orient` \[6\]. No mean is added.
     Rot6d,
 }
 
@@ -101,6 +101,7 @@ pub struct ManoGrads {
 pub struct ManoLayer {
     /// Name of the model (file, or the synthetic stand-in), for reports.
     pub source: String,
+    /// Whether the model is the repository's synthetic stand-in rather than the licensed MANO.
     pub synthetic: bool,
     topology: ManoTopology,
     v_template: Tensor,
@@ -422,7 +423,7 @@ impl ManoLayer {
     }
 }
 
-/// (J_regressor · v_template [48], J_regressor · shapedirs [48 × 10]), accumulated in f64.
+/// (J_regressor · v_template \[48\], J_regressor · shapedirs [48 × 10]), accumulated in f64.
 fn joint_blend(m: &ManoModel) -> (Vec<f32>, Vec<f32>) {
     let mut jt = vec![0.0f64; NUM_JOINTS * 3];
     let mut js = vec![0.0f64; NUM_JOINTS * 3 * NUM_BETAS];
@@ -512,18 +513,18 @@ pub struct ManoHost {
 /// Gradients from [`backward_cpu`] for one hand, shaped like the inputs.
 #[derive(Clone, Debug)]
 pub struct ManoGradsHost {
-    /// ∂L/∂global_orient [3].
+    /// ∂L/∂global_orient \[3\].
     pub global_orient: Vec<f64>,
-    /// ∂L/∂hand_pose [45] (axis-angle) or [n] (`Pca(n)`).
+    /// ∂L/∂hand_pose \[45\] (axis-angle) or \[n\] (`Pca(n)`).
     pub hand_pose: Vec<f64>,
-    /// ∂L/∂transl [3].
+    /// ∂L/∂transl \[3\].
     pub transl: [f64; 3],
 }
 
 /// Forward intermediates of one hand (f64), what the backward twin needs.
 struct HostState {
     out: ManoHost,
-    /// [48] axis-angle with the mean, for axis-angle and PCA input.
+    /// \[48\] axis-angle with the mean, for axis-angle and PCA input.
     full_pose: Option<Vec<f64>>,
     joints_rest: Vec<f64>,
     v_posed: Vec<f64>,

@@ -45,7 +45,9 @@ pub const OPENPOSE_ORDER: [usize; 21] = [
 /// Which hand a model is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Side {
+    /// The right hand (`MANO_RIGHT.pkl`).
     Right,
+    /// The left hand (`MANO_LEFT.pkl`).
     Left,
 }
 
@@ -54,6 +56,7 @@ pub enum Side {
 pub struct ManoModel {
     /// Where it came from (a file path, or "synthetic right hand" …), for messages.
     pub source: String,
+    /// Which hand the model is.
     pub side: Side,
     /// Whether this is the repository's generated stand-in rather than the licensed MANO.
     pub synthetic: bool,
@@ -73,7 +76,7 @@ pub struct ManoModel {
     pub faces: Vec<[u32; 3]>,
     /// [45, 45] PCA basis of the hand pose (rows are components).
     pub hands_components: Vec<f32>,
-    /// [45] mean hand pose (axis-angle), added unless `flat_hand_mean`.
+    /// \[45\] mean hand pose (axis-angle), added unless `flat_hand_mean`.
     pub hands_mean: Vec<f32>,
 }
 

@@ -10,9 +10,11 @@ pub const KEYPOINTS_PER_PART: usize = 16;
 /// A template and its metadata.
 #[derive(Clone, Debug)]
 pub struct Template {
+    /// The category the template stands for.
     pub category: Category,
     /// Where it came from: `procedural <name>` or the OBJ path.
     pub source: String,
+    /// The mesh in the canonical frame (metres, +y up; see [`super::template`]).
     pub mesh: Mesh,
     /// The hinge of a two-part object.
     pub articulation: Option<Articulation>,
@@ -202,6 +204,7 @@ pub fn farthest_points(v: &[[f32; 3]], ids: &[u32], k: usize) -> Vec<u32> {
 /// The template pool: class index → template.
 #[derive(Clone, Debug)]
 pub struct TemplatePool {
+    /// The templates, in class-index order.
     pub templates: Vec<Template>,
 }
 

@@ -23,10 +23,11 @@ pub enum ObjectRotation {
 /// Inputs of one batched pose (plan values).
 #[derive(Clone, Copy, Debug)]
 pub struct ObjectPoseInputs {
+    /// Rotation per hypothesis, laid out as the [`ObjectRotation`] the pose is recorded with.
     pub rotation: Value,
     /// [B, 3] metres.
     pub translation: Value,
-    /// [B] radians (ignored by one-part templates).
+    /// \[B\] radians (ignored by one-part templates).
     pub articulation: Value,
 }
 

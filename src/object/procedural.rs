@@ -2,14 +2,14 @@
 //!
 //! Every template is built from a few small, std-only helpers:
 //!
-//! * [`Profile`] + [`revolve`]: a profile curve (radius vs height, metres) revolved about +y.
+//! * `Profile` + `revolve`: a profile curve (radius vs height, metres) revolved about +y.
 //!   Profiles start and end on the axis, so the result is closed; vessels trace outer wall →
 //!   rim → inner wall → inner floor, giving a closed solid shell whose cavity is open at the top.
-//! * [`tube`]: rings of vertices along a polyline with an elliptical cross-section, capped at
+//! * `tube`: rings of vertices along a polyline with an elliptical cross-section, capped at
 //!   both ends — used for handles, which are separate closed components (not welded to the
 //!   body; they touch or slightly intersect it).
-//! * [`rounded_box`]: a cuboid with rounded edges, from a surface lattice.
-//! * [`merge`]: concatenates meshes (components stay separate).
+//! * `rounded_box`: a cuboid with rounded edges, from a surface lattice.
+//! * `merge`: concatenates meshes (components stay separate).
 //!
 //! All meshes are in the canonical frame of [`super::template`]: metres, +y up, origin at the
 //! centre of the base (base on y = 0), handle along +x, symmetry axis = y axis.

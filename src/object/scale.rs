@@ -23,15 +23,26 @@ pub const MAX_DIMENSION_M: f32 = 2.0;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DegreesOfScale {
     /// `{"diameter", "longest_side"}`.
-    DiameterLength { diameter: f32, longest_side: f32 },
+    DiameterLength {
+        /// Body diameter (without a handle).
+        diameter: f32,
+        /// Height, or the extent along x with the handle (pan, saucepan).
+        longest_side: f32,
+    },
     /// `{"diameter_top", "diameter_bottom", "longest_side"}` (glass).
     Glass {
+        /// Body diameter in the top 5 % of the height.
         diameter_top: f32,
+        /// Body diameter in the bottom 5 % of the height.
         diameter_bottom: f32,
+        /// Height.
         longest_side: f32,
     },
     /// `{"diameter"}` (plate).
-    Diameter { diameter: f32 },
+    Diameter {
+        /// Body diameter (the thickness is kept).
+        diameter: f32,
+    },
 }
 
 /// The keys a category's JSON must hold, or `None` when it has no degrees-of-scale.

@@ -13,14 +13,23 @@
 /// The nine EPIC-Contact categories, the articulated stand-in, and user meshes.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Category {
+    /// Mug (with a handle).
     Mug,
+    /// Pan (with a handle).
     Pan,
+    /// Drinking glass.
     Glass,
+    /// Cup without a handle.
     Cup,
+    /// Saucepan (with a handle).
     Saucepan,
+    /// Bottle.
     Bottle,
+    /// Plate.
     Plate,
+    /// Bowl.
     Bowl,
+    /// Can.
     Can,
     /// A box with a hinged lid (ARCTIC-style two-part articulated object).
     Box,
@@ -74,8 +83,11 @@ impl Category {
 /// What a vertex belongs to, for non-uniform scaling.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Region {
+    /// The main body.
     Body,
+    /// A handle, scaled apart from the body (OBJ objects whose name contains `handle`).
     Handle,
+    /// The hinged lid of the articulated box.
     Lid,
 }
 
