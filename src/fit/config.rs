@@ -11,6 +11,7 @@ use crate::error::{Error, FieldCheck, Result};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StageSchedule {
+    /// Adam steps of the stage.
     pub steps: usize,
     /// Adam learning rate of rotations (6D entries) and hand pose (radians).
     pub lr_rotation: f32,
@@ -36,6 +37,7 @@ pub struct LossWeights {
     pub scale: f32,
     /// 1 − IoU of the hand mask (stage 3).
     pub hand_mask: f32,
+    /// Distance between the rendered and target hand-mask centroids (render pixels, stage 3).
     pub hand_centroid: f32,
     /// Hand vertices inside the object (stage 3).
     pub hand_penetration: f32,
@@ -49,26 +51,35 @@ pub struct LossWeights {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FitConfig {
+    /// Schedule of stage 1 (contact alignment).
     pub stage1: StageSchedule,
+    /// Schedule of stage 2 (image-guided refinement).
     pub stage2: StageSchedule,
+    /// Schedule of stage 3 (hand refinement).
     pub stage3: StageSchedule,
+    /// Weights of the loss terms.
     pub weights: LossWeights,
     /// Object initialisations fitted at once: the four fixed rotations about x
     /// (−π/2, π/2, 0, π), then the category pose priors, then random rotations.
     pub initialisations: usize,
+    /// Seed of the random initial rotations.
     pub seed: u64,
     /// Longer side of the render window in pixels (the window is the masks' bounding box,
     /// grown by `window_margin` of its size on each side).
     pub render_size: usize,
+    /// Growth of the masks' bounding box on each side, as a fraction of its size.
     pub window_margin: f32,
     /// PyTorch3D σ and γ in squared NDC units; the blur radius is ln(1/1e-4 − 1)·σ.
     pub sigma: f32,
+    /// Nearest faces blended per pixel by the soft silhouette (PyTorch3D's `faces_per_pixel`).
     pub faces_per_pixel: usize,
     /// Optimisation steps recorded per submit (losses are read back once per submit).
     pub steps_per_submit: usize,
     /// Grid pitch (metres) of the signed-distance grids used for penetration.
     pub sdf_pitch: f32,
+    /// Adam's (β₁, β₂).
     pub adam_betas: [f32; 2],
+    /// Adam's ε.
     pub adam_eps: f32,
 }
 

@@ -21,8 +21,11 @@ pub const SLOTS: usize = 6;
 
 /// The device tensors of stage 3 (one hand).
 pub struct HandStage {
+    /// Global orientation [1, 3], axis-angle (radians), being optimised.
     pub orient: Tensor,
+    /// Hand pose [1, 45], axis-angle (radians), being optimised.
     pub pose: Tensor,
+    /// Translation [1, 3] (camera frame, metres), being optimised.
     pub transl: Tensor,
     betas: Tensor,
     flat_hand_mean: bool,

@@ -47,7 +47,9 @@ use object_stage::{ObjectStage, ObjectTerms};
 pub struct Progress {
     /// 1, 2 or 3.
     pub stage: usize,
+    /// Steps done so far in this stage.
     pub step: usize,
+    /// Steps of this stage.
     pub steps: usize,
     /// The best (lowest) weighted loss over the initialisations at this step.
     pub loss: f64,
@@ -56,7 +58,9 @@ pub struct Progress {
 /// Per-step losses of one stage: `rows[step][hypothesis]` = the stage's loss row.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Curve {
+    /// Name of each number of a loss row, in row order.
     pub slots: Vec<&'static str>,
+    /// The loss rows, `rows[step][hypothesis][slot]` (unweighted, see the stages' docs).
     pub rows: Vec<Vec<Vec<f32>>>,
     /// Weighted totals, `total[step][hypothesis]`.
     pub total: Vec<Vec<f64>>,
@@ -65,29 +69,37 @@ pub struct Curve {
 /// What EC-fit returns.
 #[derive(Clone, Debug)]
 pub struct FitResult {
-    /// Object parameters [B × 10] after stage 1 and after stage 2, about `origin` (see
+    /// Object parameters [B × 10] after stage 1, about `origin` (see
     /// [`FitResult::posed_template`]).
     pub stage1_params: Vec<f32>,
+    /// Object parameters [B × 10] after stage 2, about `origin`.
     pub stage2_params: Vec<f32>,
-    /// The chosen initialisation and its name.
+    /// Index of the chosen initialisation (lowest stage-2 loss).
     pub best: usize,
+    /// Name of each initialisation, in hypothesis order ([`Problem::init_names`]).
     pub init_names: Vec<String>,
-    /// The fitted object in its template's frame: camera = scale · rotation · template +
-    /// translation (rotation row-major, metres).
+    /// Rotation of the fitted object, row-major, in its template's frame: camera = scale ·
+    /// rotation · template + translation.
     pub rotation: [f32; 9],
+    /// Translation of the fitted object's template origin (camera frame, metres).
     pub translation: [f32; 3],
+    /// Uniform scale of the fitted object over its template.
     pub scale: f32,
-    /// Camera-frame object vertices [V × 3]: initial (best initialisation), after stage 1, final.
+    /// Camera-frame object vertices [V × 3] of the best initialisation, before stage 1.
     pub object_initial: Vec<f32>,
+    /// Camera-frame object vertices [V × 3] after stage 1.
     pub object_stage1: Vec<f32>,
+    /// Camera-frame object vertices [V × 3] after stage 2 (the final object).
     pub object_final: Vec<f32>,
-    /// Hand vertices [778 × 3] before and after stage 3.
+    /// Hand vertices [778 × 3] (camera frame, metres) before stage 3.
     pub hand_initial: Vec<f32>,
+    /// Hand vertices [778 × 3] (camera frame, metres) after stage 3.
     pub hand_final: Vec<f32>,
     /// The refined MANO parameters (None when the hand came as a mesh).
     pub hand_params: Option<ManoParams>,
     /// Why stage 3 did not run, if it did not.
     pub stage3_skipped: Option<String>,
+    /// The loss curves of stages 1, 2 and 3.
     pub curves: [Curve; 3],
     /// Wall-clock seconds per stage (including plan building).
     pub seconds: [f64; 3],

@@ -19,6 +19,7 @@ pub const SLOTS: usize = 6;
 
 /// The device tensors of the object stages.
 pub struct ObjectStage {
+    /// Hypotheses B (initialisations).
     pub batch: usize,
     /// [B, 10] current parameters.
     pub params: Tensor,

@@ -19,13 +19,17 @@ pub const LOG_SCALE: usize = 9;
 /// The render window: a box of the mask image seen at `width` × `height` pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Window {
-    /// Top-left corner and size in mask pixels.
+    /// Left edge in mask pixels.
     pub x0: f32,
+    /// Top edge in mask pixels.
     pub y0: f32,
+    /// Width in mask pixels.
     pub w: f32,
+    /// Height in mask pixels.
     pub h: f32,
-    /// Render pixels.
+    /// Width in render pixels.
     pub width: usize,
+    /// Height in render pixels.
     pub height: usize,
 }
 
@@ -97,26 +101,32 @@ impl Window {
 /// Everything the GPU stages need, in plain host arrays.
 #[derive(Clone, Debug)]
 pub struct Problem {
+    /// The render window.
     pub window: Window,
+    /// The soft silhouette's camera (the window's, in render pixels) and settings.
     pub soft: SoftSettings,
-    /// Window-resampled masks [h × w]: object target, hand, occlusion, and the hand's own
-    /// occluder for stage 3 (object ∪ (occlusion ∖ hand)).
+    /// Object target mask, resampled into the window [h × w] (render pixels).
     pub object_target: Vec<f32>,
+    /// Hand mask, resampled into the window [h × w].
     pub hand_target: Vec<f32>,
+    /// Occlusion mask, resampled into the window [h × w].
     pub occlusion: Vec<f32>,
+    /// The hand's occluder for stage 3 [h × w]: object ∪ (occlusion ∖ hand).
     pub hand_occluder: Vec<f32>,
     /// The object frame's origin for the optimisation: the template contact points' centroid.
     /// Rotating about it instead of the template's own origin decouples rotation from
     /// translation in the contact term (stage 1 converged several times slower without it).
     /// Template coordinates below are relative to it.
     pub origin: [f32; 3],
-    /// Object template vertices [V × 3] (relative to `origin`) and faces.
+    /// Object template vertices [V × 3] (metres, relative to `origin`).
     pub object_vertices: Vec<f32>,
+    /// Object template faces (vertex ids into `object_vertices`).
     pub object_faces: Vec<[u32; 3]>,
     /// Template-frame object contact points [C × 3] (relative to `origin`).
     pub object_contacts: Vec<f32>,
-    /// The initial posed hand [778 × 3] and its contact points [C × 3] (camera frame).
+    /// The initial posed hand [778 × 3] (camera frame, metres).
     pub hand_vertices: Vec<f32>,
+    /// The initial hand's contact points [C × 3] (camera frame, metres).
     pub hand_contacts: Vec<f32>,
     /// Dense contact vertices as a sparse map from the 778 MANO vertices ([C × 778]).
     pub contact_map: Csr,

@@ -45,11 +45,17 @@ use crate::object::{Category, Template};
 /// Pinhole intrinsics (pixels) of an image `width` × `height`.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
 pub struct Camera {
+    /// Focal length along x, pixels.
     pub fx: f32,
+    /// Focal length along y, pixels.
     pub fy: f32,
+    /// Principal point x, pixels.
     pub cx: f32,
+    /// Principal point y, pixels.
     pub cy: f32,
+    /// Image width in pixels the intrinsics refer to.
     pub width: usize,
+    /// Image height in pixels the intrinsics refer to.
     pub height: usize,
 }
 
@@ -80,8 +86,11 @@ impl Camera {
 /// A binary mask, row-major [height × width], 0 or 1.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mask {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
+    /// Pixels [height × width], row-major, 0 or 1.
     pub data: Vec<f32>,
 }
 
@@ -130,12 +139,17 @@ impl Mask {
 /// MANO parameters of the hand initialisation (axis-angle, radians; metres).
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 pub struct ManoParams {
+    /// Global orientation \[3\], axis-angle (radians).
     pub global_orient: Vec<f32>,
+    /// Hand pose \[45\], axis-angle (radians) per joint, MANO joint order without the wrist.
     pub hand_pose: Vec<f32>,
     #[serde(default = "zero_betas")]
+    /// Shape coefficients β \[10\] (default zeros).
     pub betas: Vec<f32>,
+    /// Translation \[3\], camera frame, metres.
     pub transl: Vec<f32>,
     #[serde(default = "yes")]
+    /// Whether `hand_pose` is relative to a flat hand (`true`, the default) or to MANO's mean pose.
     pub flat_hand_mean: bool,
 }
 
@@ -149,6 +163,7 @@ fn yes() -> bool {
 /// How the hand is initialised.
 #[derive(Clone, Debug, PartialEq)]
 pub enum HandInit {
+    /// MANO parameters.
     Mano(ManoParams),
     /// A posed 778-vertex hand [778 × 3], camera frame, metres.
     Mesh(Vec<f32>),
@@ -170,16 +185,23 @@ pub struct Contact {
 pub struct Sample {
     /// The directory (or a synthetic sample's name).
     pub name: String,
+    /// The RGB frame (for overlays).
     pub image: Option<image::RgbImage>,
     /// Intrinsics at the masks' resolution.
     pub camera: Camera,
+    /// Hand mask.
     pub hand_mask: Mask,
+    /// Object mask (never empty).
     pub object_mask: Mask,
+    /// Occlusion mask: pixels excluded from the object's mask loss (zeros when not given).
     pub occlusion_mask: Mask,
+    /// Which hand.
     pub side: Side,
+    /// The hand initialisation.
     pub hand: HandInit,
     /// The object template, already scaled (object frame, metres).
     pub object: Template,
+    /// Bijective hand–object contact pairs.
     pub contacts: Vec<Contact>,
     /// Category pose priors, row-major rotation matrices.
     pub pose_priors: Vec<[f32; 9]>,

@@ -26,7 +26,9 @@ pub const CONTACT_M: f32 = 0.003;
 /// How a synthetic sample is made.
 #[derive(Clone, Debug)]
 pub struct SyntheticOptions {
+    /// The object's category (its procedural template).
     pub category: Category,
+    /// Seed of every random choice.
     pub seed: u64,
     /// Perturb the hand initialisation (10–20 mm, 10° global, 0.05 rad per finger angle).
     pub hand_noise: bool,
@@ -37,9 +39,13 @@ pub struct SyntheticOptions {
 /// A sample and its ground truth.
 #[derive(Clone, Debug)]
 pub struct SyntheticSample {
+    /// The sample, as [`crate::fit::Sample::load`] would give it.
     pub sample: Sample,
+    /// The true hand vertices [778 × 3] (camera frame, metres).
     pub true_hand: Vec<f32>,
+    /// The true object vertices [V × 3] (camera frame, metres).
     pub true_object: Vec<f32>,
+    /// The true MANO parameters (the initialisation perturbs them when `hand_noise`).
     pub true_hand_params: ManoParams,
 }
 
@@ -454,9 +460,10 @@ fn render_masks(
 /// Figures of one fitted synthetic sample (millimetres unless named otherwise).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Evaluation {
-    /// Mean object vertex error after stage 1 (best hypothesis by stage-1 loss) and at the end:
-    /// the paper's "Pose L2 error".
+    /// Mean object vertex error after stage 1 (best hypothesis by stage-1 loss); the paper's
+    /// "Pose L2 error".
     pub object_error_stage1_mm: f64,
+    /// Mean object vertex error at the end (the paper's "Pose L2 error").
     pub object_error_mm: f64,
     /// ‖(object centroid − wrist) − the same in the truth‖.
     pub mrrpe_mm: f64,
@@ -465,13 +472,15 @@ pub struct Evaluation {
     pub cdev_mm: f64,
     /// IoU of the fitted object's visible mask with the target, outside the occluder.
     pub mask_iou: f64,
-    /// Mean hand vertex error before and after stage 3.
+    /// Mean hand vertex error before stage 3.
     pub hand_error_initial_mm: f64,
+    /// Mean hand vertex error after stage 3.
     pub hand_error_mm: f64,
-    /// Deepest fitted-hand vertex inside the fitted object, and the penetration volume (cm³,
-    /// object voxelised at 5 mm), as Jiang et al. 2021.
+    /// Depth of the deepest fitted-hand vertex inside the fitted object, as Jiang et al. 2021.
     pub penetration_depth_mm: f64,
+    /// Penetration volume (cm³, object voxelised at 5 mm), as Jiang et al. 2021.
     pub penetration_volume_cm3: f64,
+    /// Wall-clock seconds of the fit, all stages.
     pub seconds: f64,
 }
 

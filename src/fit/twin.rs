@@ -30,7 +30,10 @@ fn weighted_mask_loss(
 
 /// The hand's signed-distance grid as the GPU built it ([N × 4] rows, column 0 = ψ).
 pub struct GridRef<'a> {
+    /// The grid's geometry.
     pub spec: &'a sdf_grid::GridSpec,
+    /// The signed-distance rows [nodes × 4] at the grid nodes; only column 0 (ψ, metres,
+    /// positive inside) is read.
     pub values: &'a [f32],
 }
 
@@ -91,16 +94,20 @@ pub fn object_loss(
 /// The fixed inputs of the stage-3 twin: the fitted object's contact points [C × 3] (camera
 /// frame) and its signed-distance grid.
 pub struct HandFixed<'a> {
+    /// The fitted object's contact points [C × 3] (camera frame, metres).
     pub object_contacts: &'a [f32],
+    /// The object's signed-distance grid.
     pub grid: GridRef<'a>,
-    /// Θ₀ [45] and the MANO betas / mean convention of the initialisation.
+    /// Θ₀ \[45\]: the initialisation's hand pose (axis-angle, radians).
     pub pose_init: &'a [f32],
+    /// MANO betas \[10\] of the initialisation.
     pub betas: &'a [f32],
+    /// Whether the pose is relative to a flat hand ([`crate::fit::ManoParams::flat_hand_mean`]).
     pub flat_hand_mean: bool,
 }
 
 /// Stage 3 for one hand: its loss row (the GPU's layout, see `hand_stage`), the weighted total,
-/// and the gradient [51] = (∂/∂global_orient [3], ∂/∂hand_pose [45], ∂/∂transl [3]).
+/// and the gradient \[51\] = (∂/∂global_orient \[3\], ∂/∂hand_pose \[45\], ∂/∂transl \[3\]).
 pub fn hand_loss(
     p: &Problem,
     cfg: &FitConfig,
