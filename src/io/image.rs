@@ -34,9 +34,13 @@ pub fn load_rgb(path: impl AsRef<Path>) -> Result<image::RgbImage> {
 /// [i, i + 1), so the whole W×H image is `0, 0, W, H`), as detectors report hands and objects.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BBox {
+    /// Left edge, pixels.
     pub x0: f32,
+    /// Top edge, pixels.
     pub y0: f32,
+    /// Right edge (exclusive), pixels.
     pub x1: f32,
+    /// Bottom edge (exclusive), pixels.
     pub y1: f32,
 }
 

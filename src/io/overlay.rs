@@ -7,16 +7,23 @@ use crate::error::{Error, Result};
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug)]
 pub struct Intrinsics {
+    /// Focal length along x, pixels.
     pub fx: f32,
+    /// Focal length along y, pixels.
     pub fy: f32,
+    /// Principal point x, pixels.
     pub cx: f32,
+    /// Principal point y, pixels.
     pub cy: f32,
 }
 
 /// One mesh to draw: camera-frame vertices [V × 3] (metres, z > 0 in front), faces, colour.
 pub struct MeshDraw<'a> {
+    /// Camera-frame vertices [V × 3], metres.
     pub vertices: &'a [f32],
+    /// Triangles (vertex ids).
     pub faces: &'a [[u32; 3]],
+    /// Flat colour, RGB8.
     pub rgb: [u8; 3],
 }
 

@@ -67,7 +67,9 @@ pub fn nanmean_pairwise(a: &[f64], b: &[f64]) -> Vec<f64> {
 /// Every metric series of one sequence, in report units (see [`keys`]).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SequenceMetrics {
+    /// The sequence's name, for reports.
     pub name: String,
+    /// Frames T of the sequence.
     pub num_frames: usize,
     /// Whether the symmetry-aware variants were used for the `…/symaware` series.
     pub symmetric: bool,
@@ -100,6 +102,7 @@ pub struct Aggregator {
 }
 
 impl Aggregator {
+    /// An empty aggregator.
     pub fn new() -> Self {
         Self::default()
     }

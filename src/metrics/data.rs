@@ -40,7 +40,9 @@ impl HandFrames {
 /// A model's output for one sequence.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Prediction {
+    /// The right hand's predictions.
     pub right: HandFrames,
+    /// The left hand's predictions.
     pub left: HandFrames,
     /// `[T, V, 3]` posed object vertices, metres, same vertex order as the ground truth.
     pub object: Frames,
@@ -63,7 +65,9 @@ impl Prediction {
 /// The ground truth of one sequence.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GroundTruth {
+    /// The right hand's ground truth.
     pub right: HandFrames,
+    /// The left hand's ground truth.
     pub left: HandFrames,
     /// `[T, V, 3]` posed object vertices, metres.
     pub object: Frames,

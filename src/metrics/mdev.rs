@@ -50,10 +50,13 @@ pub enum MdevMode {
 /// One stable-contact window, frames `start..=end`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Window {
+    /// First frame.
     pub start: usize,
     /// Inclusive.
     pub end: usize,
+    /// The hand vertex in contact (index into the hand's vertices).
     pub hand_vertex: usize,
+    /// The object vertex it is matched with (the most frequent match over the window).
     pub object_vertex: usize,
 }
 

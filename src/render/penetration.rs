@@ -15,7 +15,9 @@ pub const VOXEL_CM3: f64 = 0.125;
 /// A closed triangle mesh: vertices [V × 3] metres, faces.
 #[derive(Clone, Copy, Debug)]
 pub struct MeshRef<'a> {
+    /// Vertices [V × 3], metres.
     pub vertices: &'a [f32],
+    /// Triangles (vertex ids).
     pub faces: &'a [[u32; 3]],
 }
 

@@ -19,16 +19,23 @@ use crate::error::{Error, Result};
 /// Camera and soft-rasteriser settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SoftSettings {
+    /// Image width W in pixels.
     pub width: usize,
+    /// Image height H in pixels.
     pub height: usize,
+    /// Focal length along x, pixels.
     pub fx: f32,
+    /// Focal length along y, pixels.
     pub fy: f32,
+    /// Principal point x, pixels.
     pub cx: f32,
+    /// Principal point y, pixels.
     pub cy: f32,
     /// σ in squared NDC units.
     pub sigma_ndc2: f32,
     /// Blur radius in squared NDC units (PyTorch3D compares it with squared distances).
     pub blur_radius_ndc: f32,
+    /// Nearest faces blended per pixel (PyTorch3D's `faces_per_pixel`).
     pub faces_per_pixel: usize,
 }
 

@@ -21,18 +21,31 @@ pub use write::{write_ground_truth, write_prediction};
 
 /// Tensor names.
 pub mod names {
+    /// Right-hand MANO vertices `[T, 778, 3]`, metres.
     pub const RIGHT_VERTS: &str = "mano.v3d.cam.r";
+    /// Left-hand MANO vertices `[T, 778, 3]`, metres.
     pub const LEFT_VERTS: &str = "mano.v3d.cam.l";
+    /// Right-hand keypoints `[T, 21, 3]`, metres, joint 0 = wrist.
     pub const RIGHT_JOINTS: &str = "mano.j3d.cam.r";
+    /// Left-hand keypoints `[T, 21, 3]`, metres, joint 0 = wrist.
     pub const LEFT_JOINTS: &str = "mano.j3d.cam.l";
+    /// Posed object vertices `[T, V, 3]`, metres.
     pub const OBJECT_VERTS: &str = "object.v.cam";
+    /// Optional articulation angle `[T]` or `[T, 1]`, radians (AAE).
     pub const RADIAN: &str = "object.radian";
+    /// Optional object class index `[T]` or `[T, 1]` (Cls).
     pub const CLASS: &str = "object.class";
+    /// Ground truth: frame (and object) validity flags `[T]`.
     pub const IS_VALID: &str = "is_valid";
+    /// Ground truth: right hand present `[T]`.
     pub const RIGHT_VALID: &str = "right_valid";
+    /// Ground truth: left hand present `[T]`.
     pub const LEFT_VALID: &str = "left_valid";
+    /// Ground truth, optional: part id per object vertex `[V]` (1 = top, 2 = bottom/root).
     pub const PART_IDS: &str = "object.parts_ids";
+    /// Ground truth, optional: object diameter `[]` or `[1]`, metres (SR thresholds).
     pub const DIAMETER: &str = "object.diameter";
+    /// Ground truth, optional: rotationally symmetric object flag `[]` or `[1]`.
     pub const SYMMETRIC: &str = "object.symmetric";
 }
 
@@ -44,7 +57,9 @@ pub const FORMAT_TAG: &str = "hopgpu-eval-v1";
 pub struct SequencePair {
     /// The ground-truth file's name without `.safetensors`.
     pub name: String,
+    /// The predictions file.
     pub pred: PathBuf,
+    /// The ground-truth file.
     pub gt: PathBuf,
 }
 
