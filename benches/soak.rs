@@ -59,7 +59,13 @@ fn forwards(gpu: &Gpu, n: usize) -> hopgpu::Result<()> {
     let outputs = |plan: &hopgpu::hopformer::model::InferencePlan| -> hopgpu::Result<Vec<u32>> {
         let v = &plan.values;
         let mut bits = Vec::new();
-        for x in v.head.tokens.iter().chain(&v.hand_vertices).chain([&v.class_probs]) {
+        for x in v
+            .head
+            .tokens
+            .iter()
+            .chain(&v.hand_vertices)
+            .chain([&v.class_probs])
+        {
             bits.extend(plan.read(gpu, *x)?.iter().map(|f| f.to_bits()));
         }
         Ok(bits)
