@@ -1,3 +1,5 @@
+#![warn(missing_docs)]
+
 //! hopgpu — 3D hand–object pose estimation (HOPformer inference, EC-fit) on wgpu, with
 //! hand-written WGSL kernels, each validated against a plain-Rust CPU twin.
 //!
