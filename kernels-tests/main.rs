@@ -29,6 +29,7 @@ mod optim;
 mod patch_embed;
 mod pickle;
 mod plan;
+mod ply;
 mod preprocess;
 mod prior;
 mod resize;

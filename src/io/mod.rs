@@ -4,3 +4,4 @@ pub mod image;
 pub mod obj;
 pub mod overlay;
 pub mod pickle;
+pub mod ply;
