@@ -352,3 +352,52 @@ fn bad_inputs_name_the_field() {
         .to_string();
     assert!(e.contains("hand_pose") || e.contains("components"), "{e}");
 }
+
+#[test]
+fn dense_hand_numbering_is_trimeshs_with_ecfits_seal_for_both_sides() {
+    // kernels-tests/dense/trimesh_edges.json: trimesh.remesh.subdivide of the synthetic
+    // hand's 1538 faces plus published EC-fit's seal, typed independently in the generator;
+    // dense vertex 778 + e is the midpoint of edge e (EPIC-Contact's numbering).
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("kernels-tests/dense/trimesh_edges.json");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let want: Vec<[u32; 2]> = j["edges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| [e[0].as_u64().unwrap() as u32, e[1].as_u64().unwrap() as u32])
+        .collect();
+    assert_eq!(want.len(), 2328);
+    for side in [Side::Right, Side::Left] {
+        let m = synthetic_hand(side);
+        let dense = hopgpu::hand::dense::DenseHand::new(&m).unwrap();
+        let differ = dense
+            .edges
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(
+            differ, 0,
+            "{side:?}: {differ} of 2328 midpoints numbered unlike trimesh"
+        );
+    }
+    // The left seal is the right one's triangles reversed: the same triangulation.
+    use hopgpu::hand::model::{WRIST_SEAL_FACES, WRIST_SEAL_FACES_LEFT};
+    let mut right: Vec<[u32; 3]> = WRIST_SEAL_FACES
+        .iter()
+        .map(|&[a, b, c]| [a, c, b])
+        .collect();
+    let canon = |f: &mut Vec<[u32; 3]>| {
+        for t in f.iter_mut() {
+            let k = (0..3).min_by_key(|&i| t[i]).unwrap();
+            t.rotate_left(k);
+        }
+        f.sort();
+    };
+    let mut left = WRIST_SEAL_FACES_LEFT.to_vec();
+    canon(&mut right);
+    canon(&mut left);
+    assert_eq!(right, left);
+}

@@ -14,23 +14,47 @@ pub const NUM_BETAS: usize = 10;
 /// Pose-corrective features: 15 non-root joints × 9 entries of (R − I).
 pub const NUM_POSE_FEATURES: usize = 135;
 
-/// The 14 faces that close MANO's wrist opening (used for the dense 3106-vertex hand and for
-/// inside/outside tests).
+/// The 14 faces that close MANO's wrist opening, as published EC-fit closes the right hand
+/// (`src/constants.py` of ZJHTerry18/ec-fit) and in its order. The dense 3106-vertex hand of
+/// EPIC-Contact's annotations is the midpoint subdivision of MANO's faces plus these, so its
+/// numbering (trimesh's edge order) depends on this triangulation of the rim; any other one
+/// (this crate used a strip until 2026-12) numbers hundreds of the 2328 midpoints differently
+/// (561 on MANO, 508 on the synthetic hand).
+/// Also closes the hand for inside/outside tests ([`ManoModel::closed_faces`] orients it).
 pub const WRIST_SEAL_FACES: [[u32; 3]; 14] = [
-    [92, 38, 234],
-    [234, 38, 239],
-    [38, 122, 239],
-    [239, 122, 279],
-    [122, 118, 279],
-    [279, 118, 215],
-    [118, 117, 215],
-    [215, 117, 214],
-    [117, 119, 214],
-    [214, 119, 121],
-    [119, 120, 121],
-    [121, 120, 78],
-    [120, 108, 78],
-    [78, 108, 79],
+    [79, 78, 214],
+    [92, 38, 122],
+    [108, 79, 215],
+    [117, 119, 279],
+    [118, 117, 279],
+    [118, 239, 122],
+    [119, 120, 108],
+    [121, 214, 78],
+    [214, 215, 79],
+    [215, 119, 108],
+    [215, 279, 119],
+    [234, 92, 122],
+    [239, 234, 122],
+    [279, 239, 118],
+];
+
+/// Published EC-fit's seal for the left hand: the right hand's triangles, each reversed (the
+/// same triangulation, so the same dense numbering), in EC-fit's order.
+pub const WRIST_SEAL_FACES_LEFT: [[u32; 3]; 14] = [
+    [79, 108, 215],
+    [79, 214, 78],
+    [92, 234, 122],
+    [108, 120, 119],
+    [117, 118, 279],
+    [118, 122, 239],
+    [119, 117, 279],
+    [122, 38, 92],
+    [214, 121, 78],
+    [215, 108, 119],
+    [215, 119, 279],
+    [215, 214, 79],
+    [234, 239, 122],
+    [239, 279, 118],
 ];
 
 /// Fingertip vertex ids (smplx): thumb, index, middle, ring, pinky.

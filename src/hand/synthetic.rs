@@ -558,8 +558,13 @@ fn stations(t_first: f64, dg: &Digit) -> Vec<f64> {
     out
 }
 
-/// The seal faces' rim in the direction the seal traverses it, starting at the first seal
-/// vertex: every surface face next to the rim must traverse it the other way.
+/// Where [`seal_cycle`] starts: the rim vertex the synthetic hand's wrist ellipse begins at
+/// (the first vertex of the strip seal it was designed with; kept so that its geometry did not
+/// change when the seal became EC-fit's triangulation of the same rim).
+const RIM_START: u32 = 92;
+
+/// The seal faces' rim in the direction the seal traverses it, starting at [`RIM_START`]:
+/// every surface face next to the rim must traverse it the other way.
 fn seal_cycle() -> [u32; WRIST_VERTS] {
     let edges: Vec<(u32, u32)> = WRIST_SEAL_FACES
         .iter()
@@ -570,7 +575,7 @@ fn seal_cycle() -> [u32; WRIST_VERTS] {
         .copied()
         .filter(|&(a, b)| !edges.contains(&(b, a)))
         .collect();
-    let mut cycle = [WRIST_SEAL_FACES[0][0]; WRIST_VERTS];
+    let mut cycle = [RIM_START; WRIST_VERTS];
     for k in 1..WRIST_VERTS {
         let from = cycle[k - 1];
         cycle[k] = rim.iter().find(|e| e.0 == from).map_or(from, |e| e.1);
