@@ -22,6 +22,7 @@ pub mod config;
 pub mod hand_stage;
 pub mod object_stage;
 pub mod output;
+pub mod pico;
 pub mod plausible;
 pub mod problem;
 pub mod sample;
