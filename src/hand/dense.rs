@@ -79,3 +79,101 @@ impl DenseHand {
         Ok(cpu::midpoints(vertices, &self.edges))
     }
 }
+
+/// The dense → MANO vertex map of published EC-fit's `sparse_dense_mapping.json` for `side`
+/// (`mr_dense2sparse` right, `ml_dense2sparse` left: 3106 MANO vertex ids, the first 778 the
+/// identity). EC-fit fits a dense contact on the MANO vertex this map names. Measured on the
+/// file against the dense numbering above (with EC-fit's seal): for each midpoint it names an
+/// endpoint of its edge 2092 times (946 the lower id, 1146 the higher) and another vertex 236
+/// times, the same for both sides — a nearest-vertex map of the template, whose ties between
+/// the two equidistant endpoints float rounding decided, so no rule of the topology alone
+/// reproduces it; [`DenseHand::dense_to_sparse`] is that nearest-vertex rule on the model's
+/// own template. The file is not shipped: pass the user's copy.
+pub fn load_dense_to_sparse(path: &std::path::Path, side: super::Side) -> Result<Vec<u32>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_dense_to_sparse(&path.display().to_string(), &text, side)
+}
+
+/// [`load_dense_to_sparse`] of JSON text; `source` names it in errors.
+pub fn parse_dense_to_sparse(source: &str, text: &str, side: super::Side) -> Result<Vec<u32>> {
+    let key = match side {
+        super::Side::Right => "mr_dense2sparse",
+        super::Side::Left => "ml_dense2sparse",
+    };
+    let bad = |m: String| Error::format(source, format!("sparse–dense map: {m}"));
+    let json: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let list = json
+        .get(key)
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| bad(format!("no `{key}` list")))?;
+    if list.len() != NUM_DENSE_VERTS {
+        return Err(bad(format!(
+            "`{key}` has {} entries, expected {NUM_DENSE_VERTS}",
+            list.len()
+        )));
+    }
+    let mut map = Vec::with_capacity(NUM_DENSE_VERTS);
+    for (d, v) in list.iter().enumerate() {
+        let s = v
+            .as_u64()
+            .filter(|&s| (s as usize) < NUM_VERTS)
+            .ok_or_else(|| {
+                bad(format!(
+                    "`{key}[{d}]` = {v} is not a MANO vertex id (0..{NUM_VERTS})"
+                ))
+            })?;
+        if d < NUM_VERTS && s as usize != d {
+            return Err(bad(format!(
+                "`{key}[{d}]` = {s}: the first {NUM_VERTS} dense vertices are MANO's own"
+            )));
+        }
+        map.push(s as u32);
+    }
+    Ok(map)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hand::Side;
+
+    #[test]
+    fn sparse_dense_map_reads_per_side_and_names_bad_entries() {
+        let mut right: Vec<u32> = (0..NUM_VERTS as u32).collect();
+        right.extend((0..(NUM_DENSE_VERTS - NUM_VERTS) as u32).map(|i| i % 778));
+        let left: Vec<u32> = right
+            .iter()
+            .map(|&x| if x >= 778 { 0 } else { x })
+            .collect();
+        let text =
+            serde_json::json!({"mr_dense2sparse": right, "ml_dense2sparse": left}).to_string();
+        assert_eq!(
+            parse_dense_to_sparse("m.json", &text, Side::Right).unwrap(),
+            right
+        );
+        assert_eq!(
+            parse_dense_to_sparse("m.json", &text, Side::Left).unwrap(),
+            left
+        );
+        let mut bad = right.clone();
+        bad[5] = 6;
+        let t = serde_json::json!({ "mr_dense2sparse": bad }).to_string();
+        let e = parse_dense_to_sparse("m.json", &t, Side::Right)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.json") && e.contains("mr_dense2sparse[5]"),
+            "{e}"
+        );
+        let e = parse_dense_to_sparse("m.json", "{}", Side::Left)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no `ml_dense2sparse`"), "{e}");
+        let t = serde_json::json!({ "mr_dense2sparse": [1, 2] }).to_string();
+        let e = parse_dense_to_sparse("m.json", &t, Side::Right)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("2 entries"), "{e}");
+    }
+}
