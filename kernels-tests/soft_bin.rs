@@ -132,22 +132,27 @@ fn tiles_from_the_first_that_does_not_fit_are_marked() {
 }
 
 #[test]
-fn a_tile_longer_than_the_sort_buffer_is_searched_over_all_faces_and_others_stay_listed() {
-    // 700 small triangles over one 8 × 8 tile (more than the 512 that CPU adapters sort) and a
-    // few elsewhere: that tile is marked, the others keep their lists, in face order.
+fn long_tile_lists_filled_concurrently_come_out_in_face_order() {
+    // 1500 small triangles over one 8 × 8 tile (over a thousand cover a pixel centre there)
+    // and a few elsewhere: the fill's atomics race
+    // hardest there, and soft_bin_sort must still leave the twin's list in face order (or,
+    // past its step budget, mark the tile to be searched over all faces).
     let mut rng = Rng::new(77);
     let mut v = Vec::new();
-    for i in 0..720 {
-        let (x, y) = if i < 700 {
+    let n = 1520;
+    for i in 0..n {
+        let (x, y) = if i < 1500 {
             (-0.02, -0.02)
         } else {
-            (0.1 + 0.01 * (i - 700) as f32, 0.08)
+            (0.1 + 0.01 * (i - 1500) as f32, 0.08)
         };
         for _ in 0..3 {
             v.extend([x + 0.004 * rng.uniform(), y + 0.004 * rng.uniform(), 0.5]);
         }
     }
-    let f: Vec<[u32; 3]> = (0..720u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+    let f: Vec<[u32; 3]> = (0..n as u32)
+        .map(|i| [3 * i, 3 * i + 1, 3 * i + 2])
+        .collect();
     let s = hopgpu::render::soft::SoftSettings {
         width: 64,
         height: 48,
@@ -160,21 +165,26 @@ fn a_tile_longer_than_the_sort_buffer_is_searched_over_all_faces_and_others_stay
         faces_per_pixel: 10,
     }
     .kernel_params();
-    let got = gpu_lists(&s, &v, &f);
     let want = cpu::tile_faces(&s, &v, &f, 0.0);
-    let sort_max = soft_bin::sort_max(&hopgpu::PlanBuilder::new(gpu()));
-    let mut marked = 0;
-    for (t, (g, w)) in got.iter().zip(&want).enumerate() {
-        match g {
-            None => {
-                assert!(w.len() > sort_max, "tile {t} ({} faces) marked", w.len());
-                marked += 1;
-            }
-            Some(g) => assert_eq!(g, w, "tile {t}: not the twin's list in face order"),
-        }
-    }
+    let longest = want.iter().map(Vec::len).max().unwrap_or(0);
     assert!(
-        marked > 0 || sort_max >= 700,
-        "no tile was long enough to be marked"
+        longest >= 1000,
+        "the test needs a crowded tile (longest list {longest})"
     );
+    for run in 0..3 {
+        let got = gpu_lists(&s, &v, &f);
+        for (t, (g, w)) in got.iter().zip(&want).enumerate() {
+            if let Some(g) = g {
+                assert_eq!(
+                    g, w,
+                    "run {run}, tile {t}: not the twin's list in face order"
+                );
+            }
+        }
+        let crowded = want.iter().position(|l| l.len() == longest).unwrap();
+        assert!(
+            got[crowded].is_some(),
+            "the crowded tile's sort ran out of budget"
+        );
+    }
 }

@@ -6,8 +6,8 @@
 // its tiles' lists; soft_bin_sort puts each list in ascending face order (the fill's atomic
 // cursors leave it to the scheduler), so every run walks the lists, and multiplies per-face
 // factors along them, in the same order: results are bit-identical run to run. A tile whose
-// list would end past `capacity`, or is longer than SORT_MAX, is marked NONE and searched over
-// all faces (in face order) instead: lists never drop a face.
+// list would end past `capacity` is marked NONE and searched over all faces (in face order)
+// instead, as is a list soft_bin_sort cannot finish: lists never drop a face.
 //
 // Layouts (T = tiles_x · tiles_y, tile (tx, ty) at ty · tiles_x + tx, all u32 bits):
 // counts [B·T + 1] — the last word counts the pixels with more than k candidates (soft.wgsl);
@@ -71,11 +71,6 @@ fn soft_bin_count(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Longest list soft_bin_sort orders (≤ the 2048 words of its buffer). CPU adapters take 512:
-// each of the 8 lanes then runs (512 / 8) · 512 = 32768 rank iterations, under llvmpipe's
-// silent 65535-iteration loop limit.
-override SORT_MAX: u32 = 512u;
-
 // Exclusive prefix sum of one mesh's tile counts (workgroup m): each invocation scans a
 // contiguous run of tiles. Zeroes the counts again for soft_bin_fill's cursors.
 var<workgroup> run_sums: array<u32, 64>;
@@ -99,9 +94,8 @@ fn soft_bin_scan(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
     }
     for (var t = t0; t < t1; t++) {
         let c = atomicLoad(&counts[base + t]);
-        // Every tile from the first that does not fit on is searched over all faces, and so is
-        // any tile too long for soft_bin_sort's workgroup buffer.
-        offsets[base + t] = select(at, NONE, at + c > p.capacity || c > SORT_MAX);
+        // Every tile from the first that does not fit on is searched over all faces.
+        offsets[base + t] = select(at, NONE, at + c > p.capacity);
         atomicStore(&counts[base + t], 0u);
         at += c;
     }
@@ -129,28 +123,42 @@ fn soft_bin_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// One workgroup per (tile, mesh): grid (tiles_x, tiles_y, B). A face is at most once in a
-// tile's list, so its rank among the list's entries (how many are smaller) is its place in
-// ascending order. The whole list is read into workgroup memory before any entry is written.
-override SORT_LANES: u32 = 8u;
-var<workgroup> sort_buf: array<u32, 2048>;
+// One invocation per (tile, mesh): grid folded as kernels::grid does over tiles_x · tiles_y
+// tiles, z = mesh. Insertion sort in place: the fill's atomics leave each list nearly in face
+// order (faces are filled in index order, give or take what ran at once), so the cost is the
+// length plus the few inversions. The sort moves entries by shifting, so the list stays a
+// permutation of its faces at every step; an invocation that would pass SORT_BUDGET steps
+// (llvmpipe ends any loop nest silently at 65535 iterations) stops and marks its tile NONE,
+// to be searched over all faces in face order, which gives the same products bit for bit: a
+// face outside the list is no candidate of the tile's pixels and multiplies by exactly 1.
+override SORT_BUDGET: u32 = 60000u;
 
-@compute @workgroup_size(SORT_LANES)
-fn soft_bin_sort(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l: u32) {
-    let t = (wg.z * p.tiles_y + wg.y) * p.tiles_x + wg.x;
-    let o = offsets[t];
-    let n = select(atomicLoad(&counts[t]), 0u, o == NONE);
-    let base = wg.z * p.capacity + select(o, 0u, o == NONE);
-    for (var i = l; i < n; i += SORT_LANES) {
-        sort_buf[i] = lists[base + i];
-    }
-    workgroupBarrier();
-    for (var i = l; i < n; i += SORT_LANES) {
-        let f = sort_buf[i];
-        var rank = 0u;
-        for (var j = 0u; j < n; j++) {
-            rank += select(0u, 1u, sort_buf[j] < f);
+@compute @workgroup_size(64)
+fn soft_bin_sort(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let nt = p.tiles_x * p.tiles_y;
+    let t = gid.y * nwg.x * 64u + gid.x;
+    if (t >= nt) { return; }
+    let i = gid.z * nt + t;
+    let o = offsets[i];
+    if (o == NONE) { return; }
+    let n = atomicLoad(&counts[i]);
+    let base = gid.z * p.capacity + o;
+    var steps = 0u;
+    var k = 1u;
+    for (; k < n && steps < SORT_BUDGET; k++) {
+        let f = lists[base + k];
+        var j = k;
+        steps += 1u;
+        for (; j > 0u && steps < SORT_BUDGET; j--) {
+            let prev = lists[base + j - 1u];
+            if (prev <= f) { break; }
+            lists[base + j] = prev;
+            steps += 1u;
         }
-        lists[base + rank] = f;
+        lists[base + j] = f;
+    }
+    if (k < n || steps >= SORT_BUDGET) {
+        offsets[i] = NONE;
+        atomicStore(&counts[i], 0u);
     }
 }

@@ -8,10 +8,11 @@
 //! Capacity is fixed when the plan is built: `bin_capacity` entries per mesh, by default
 //! [`default_capacity`], never more than one storage binding holds. Tiles are laid out in row
 //! order and every tile from the first whose list would end past the capacity, and every tile
-//! with more faces than [`sort_max`], is marked `u32::MAX` and searched over all F faces (in
-//! face order) by the rasteriser: overflow costs time, never faces.
+//! whose sort would pass [`sort_budget`], is marked `u32::MAX` and searched over all F faces (in
+//! face order) by the rasteriser: overflow costs time, never faces, and the products are the
+//! same bit for bit.
 
-use super::soft_common::{lanes, params, verts_per_mesh, SoftParams};
+use super::soft_common::{params, verts_per_mesh, SoftParams};
 use super::{check_u32, numel};
 use crate::error::{Error, Result};
 use crate::gpu::{Access, KernelSpec, PlanBuilder, Value};
@@ -59,14 +60,14 @@ const SORT: KernelSpec = KernelSpec {
     bindings: &[U, X, X, W, W, W],
 };
 
-/// The longest tile list that is sorted (`SORT_MAX` in soft_bin.wgsl); longer tiles are
-/// searched over all faces. CPU adapters: 512, so that no lane's rank loop passes llvmpipe's
-/// 65535-iteration limit; GPUs: the sort buffer's 2048 words.
-pub fn sort_max(plan: &PlanBuilder) -> usize {
+/// Steps one invocation of `soft_bin_sort` may take (`SORT_BUDGET`): under llvmpipe's silent
+/// 65535-iteration loop limit on CPU adapters, effectively unbounded on GPUs. A tile whose sort
+/// would need more is searched over all faces instead (same result, slower).
+pub fn sort_budget(plan: &PlanBuilder) -> u32 {
     if plan.gpu().adapter_info().device_type == wgpu::DeviceType::Cpu {
-        512
+        60_000
     } else {
-        2048
+        1 << 24
     }
 }
 
@@ -153,8 +154,7 @@ pub fn bin_faces(
         &[records, counts, vertices, faces],
         per_face,
     )?;
-    let sort_max = [("SORT_MAX", sort_max(plan) as f64)];
-    plan.dispatch(&SCAN, &sort_max, &params, &[counts, offsets], [b, 1, 1])?;
+    plan.dispatch(&SCAN, &[], &params, &[counts, offsets], [b, 1, 1])?;
     plan.dispatch(
         &FILL,
         &[],
@@ -162,9 +162,10 @@ pub fn bin_faces(
         &[records, counts, offsets, lists],
         per_face,
     )?;
-    let per_tile = [tiles[0] as u32, tiles[1] as u32, b];
-    let lanes = [("SORT_LANES", lanes(plan) as f64)];
-    plan.dispatch(&SORT, &lanes, &params, &[counts, offsets, lists], per_tile)?;
+    let mut per_tile = super::grid(plan, nt, 64)?;
+    per_tile[2] = b;
+    let budget = [("SORT_BUDGET", sort_budget(plan) as f64)];
+    plan.dispatch(&SORT, &budget, &params, &[counts, offsets, lists], per_tile)?;
     Ok(Bins {
         records,
         counts,
