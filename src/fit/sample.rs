@@ -236,7 +236,7 @@ impl Sample {
     pub fn load(dir: impl AsRef<Path>) -> Result<Sample> {
         let dir = dir.as_ref();
         let json_path = dir.join("sample.json");
-        let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
+        let text = crate::io::read_text(&json_path, crate::io::MAX_JSON_FILE_BYTES)?;
         let j: SampleJson = serde_json::from_str(&text)
             .map_err(|e| field(&json_path, format!("sample JSON: {e}")))?;
         let bad = |what: String| field(&json_path, what);
@@ -311,7 +311,7 @@ impl Sample {
             (Some(t), None) => crate::object::load::load_obj(dir.join(t), category)?,
             (None, Some(s)) => {
                 let p = dir.join(s);
-                let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+                let text = crate::io::read_text(&p, crate::io::MAX_JSON_FILE_BYTES)?;
                 let dos = DegreesOfScale::from_json(&category, &text)
                     .map_err(|e| field(&p, format!("object.degrees_of_scale: {e}")))?;
                 scale_to(&Template::procedural(&category)?, &dos)?
@@ -443,7 +443,7 @@ fn check_rotation(m: &[f32; 9]) -> Result<()> {
 
 /// A posed 778-vertex hand from OBJ or ASCII PLY (vertex positions only).
 fn load_hand_mesh(path: &Path) -> Result<Vec<f32>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path, crate::io::MAX_MESH_FILE_BYTES)?;
     let bad = |m: String| Error::format(path.display().to_string(), m);
     let mut v = Vec::new();
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");

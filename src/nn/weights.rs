@@ -61,7 +61,7 @@ impl WeightStore {
     /// Reads a safetensors file.
     pub fn open(path: impl AsRef<std::path::Path>) -> Result<WeightStore> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::io::read_file(path, u64::MAX)?;
         Self::from_bytes(&path.display().to_string(), &bytes)
     }
 

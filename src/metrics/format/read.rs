@@ -205,7 +205,7 @@ pub(crate) fn f16_to_f32(h: u16) -> f32 {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    crate::io::read_file(path, u64::MAX)
 }
 
 fn parse<'a>(path: &Path, bytes: &'a [u8]) -> Result<File<'a>> {
