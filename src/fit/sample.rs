@@ -95,11 +95,11 @@ impl Mask {
         }
     }
 
-    /// Reads a PNG (luma ≥ 128 is set).
+    /// Reads a PNG (luma ≥ 128 is set; any channel layout, the format recognised from the
+    /// content). Errors name the file: unreadable, not a picture, corrupt, or too large
+    /// (see [`crate::io::image::load_image`]).
     pub fn load(path: &Path) -> Result<Mask> {
-        let img = image::open(path)
-            .map_err(|e| Error::format(path.display().to_string(), format!("mask image: {e}")))?
-            .to_luma8();
+        let img = crate::io::image::load_image(path)?.to_luma8();
         let (w, h) = img.dimensions();
         Ok(Mask {
             width: w as usize,

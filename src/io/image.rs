@@ -5,14 +5,27 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 
+/// Widest and tallest picture read, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+/// Most pixels in a picture read (2^28 = 16384²; 768 MiB as 8-bit RGB).
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
+
 /// Loads a PNG or JPEG as 8-bit RGB. The format is recognised from the file's content, not its
 /// name. Grey images are expanded to RGB, 16-bit images are reduced to 8 bits, and an alpha
 /// channel is dropped (not composited over any background). Errors name the file: unreadable
-/// ([`Error::Io`]), or not a PNG/JPEG, or corrupt ([`Error::Format`]).
+/// ([`Error::Io`]), or not a PNG/JPEG, corrupt, or larger than [`MAX_IMAGE_SIDE`] a side or
+/// [`MAX_IMAGE_PIXELS`] in all ([`Error::Format`]).
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<image::RgbImage> {
+    Ok(load_image(path)?.into_rgb8())
+}
+
+/// Loads a PNG or JPEG in its own layout (see [`load_rgb`]). The size is read from the header
+/// and checked before any pixel is decoded, so an image too large for memory is refused with
+/// its size rather than failing as if corrupt.
+pub fn load_image(path: impl AsRef<Path>) -> Result<image::DynamicImage> {
     let path = path.as_ref();
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_FILE_BYTES)?;
     let format = image::guess_format(&bytes).map_err(|_| {
         Error::format(
             &name,
@@ -25,10 +38,41 @@ pub fn load_rgb(path: impl AsRef<Path>) -> Result<image::RgbImage> {
             format!("unsupported image format {format:?}; PNG or JPEG expected"),
         ));
     }
-    let img = image::load_from_memory_with_format(&bytes, format)
-        .map_err(|e| Error::format(&name, format!("corrupt {format:?} image: {e}")))?;
-    Ok(img.into_rgb8())
+    let corrupt =
+        |e: image::ImageError| Error::format(&name, format!("corrupt {format:?} image: {e}"));
+    let decoder = image::ImageReader::with_format(std::io::Cursor::new(&bytes[..]), format)
+        .into_decoder()
+        .map_err(corrupt)?;
+    let (w, h) = image::ImageDecoder::dimensions(&decoder);
+    check_image_size(&name, w, h)?;
+    image::DynamicImage::from_decoder(decoder).map_err(corrupt)
 }
+
+/// Refuses an empty picture, or one over [`MAX_IMAGE_SIDE`] a side or [`MAX_IMAGE_PIXELS`].
+pub fn check_image_size(name: &str, width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(Error::format(
+            name,
+            format!("the image is {width}×{height} pixels: it has no pixels"),
+        ));
+    }
+    if width > MAX_IMAGE_SIDE
+        || height > MAX_IMAGE_SIDE
+        || u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS
+    {
+        return Err(Error::format(
+            name,
+            format!(
+                "the image is {width}×{height} pixels, too large: the limit is {MAX_IMAGE_SIDE} \
+                 pixels a side and {MAX_IMAGE_PIXELS} pixels in all"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Largest coordinate (absolute, pixels) of a [`BBox`]: 2^24, where f32 stops resolving pixels.
+pub const MAX_BOX_COORDINATE: f32 = 16_777_216.0;
 
 /// An axis-aligned box in image pixels, `[x0, x1) × [y0, y1)` (x right, y down; pixel i covers
 /// [i, i + 1), so the whole W×H image is `0, 0, W, H`), as detectors report hands and objects.
@@ -78,7 +122,8 @@ impl BBox {
         self.y1 - self.y0
     }
 
-    /// Checks the box against a `width × height` image: every coordinate finite, `x1 > x0`,
+    /// Checks the box against a `width × height` image: every coordinate finite and within
+    /// ±2^24 pixels ([`MAX_BOX_COORDINATE`]), `x1 > x0`,
     /// `y1 > y0`, and some part of the box inside the image. A box that only partly overlaps
     /// the image is accepted (its crop is padded with black).
     pub fn validate(&self, width: u32, height: u32) -> Result<()> {
@@ -93,6 +138,13 @@ impl BBox {
             .all(|v| v.is_finite())
         {
             return fail("coordinates must be finite");
+        }
+        if ![self.x0, self.y0, self.x1, self.y1]
+            .iter()
+            .all(|v| v.abs() <= MAX_BOX_COORDINATE)
+        {
+            // Past 2^24 an f32 no longer resolves pixels, and the crop's side overflows.
+            return fail("coordinates must be within ±16777216 pixels");
         }
         if self.x1 <= self.x0 || self.y1 <= self.y0 {
             return fail("needs x1 > x0 and y1 > y0");
@@ -206,6 +258,73 @@ mod tests {
         }
     }
 
+    /// A PNG whose header says `w`×`h` (8-bit RGB) followed by a tiny, truncated IDAT.
+    pub(crate) fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+        fn crc(data: &[u8]) -> u32 {
+            let mut c = 0xffff_ffffu32;
+            for &b in data {
+                c ^= u32::from(b);
+                for _ in 0..8 {
+                    c = if c & 1 != 0 {
+                        0xedb8_8320 ^ (c >> 1)
+                    } else {
+                        c >> 1
+                    };
+                }
+            }
+            !c
+        }
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut chunk = |ty: &[u8; 4], d: &[u8]| {
+            out.extend((d.len() as u32).to_be_bytes());
+            let mut td = ty.to_vec();
+            td.extend_from_slice(d);
+            out.extend_from_slice(&td);
+            out.extend(crc(&td).to_be_bytes());
+        };
+        let mut ihdr = w.to_be_bytes().to_vec();
+        ihdr.extend(h.to_be_bytes());
+        ihdr.extend([8, 2, 0, 0, 0]);
+        chunk(b"IHDR", &ihdr);
+        chunk(b"IDAT", &[0x78, 0x9c, 0x63, 0x00, 0x00]);
+        chunk(b"IEND", &[]);
+        out
+    }
+
+    #[test]
+    fn images_too_large_for_memory_are_refused_with_their_size_before_decoding() {
+        let p = temp("huge.png");
+        std::fs::write(&p, png_header_only(20000, 20000)).unwrap();
+        let msg = load_rgb(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("huge.png")
+                && msg.contains("20000×20000")
+                && msg.contains("too large")
+                && msg.contains("16384"),
+            "{msg}"
+        );
+        // Within the side limit but over the pixel limit is impossible (16384² = 2^28); a
+        // long strip is over the side limit.
+        std::fs::write(&p, png_header_only(16385, 1)).unwrap();
+        let msg = load_rgb(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("16385×1") && msg.contains("too large"),
+            "{msg}"
+        );
+        // At the limit the header passes and the truncated data is the error.
+        std::fs::write(&p, png_header_only(16384, 2)).unwrap();
+        let msg = load_rgb(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("corrupt") && !msg.contains("too large"),
+            "{msg}"
+        );
+        assert!(check_image_size("x", 0, 5)
+            .unwrap_err()
+            .to_string()
+            .contains("no pixels"));
+        let _ = std::fs::remove_file(p);
+    }
+
     #[test]
     fn bbox_parse_accepts_four_numbers_and_names_bad_text() {
         assert_eq!(
@@ -247,6 +366,9 @@ mod tests {
             (b(10.0, -20.0, 20.0, 0.0), "entirely outside"),
             (b(-50.0, 10.0, -1.0, 20.0), "entirely outside"),
             (b(10.0, 480.0, 20.0, 490.0), "entirely outside"),
+            // Found by fuzzing: a finite but huge edge made the crop infinite.
+            (b(10.0, 20.5, 31.0, 3.4e38), "within ±16777216"),
+            (b(-3.4e38, 1.0, 2.0, 4.0), "within ±16777216"),
         ];
         for (bx, why) in cases {
             let msg = bx.validate(640, 480).unwrap_err().to_string();
