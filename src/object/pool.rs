@@ -101,6 +101,15 @@ impl Template {
                 "{source}: a top part needs a hinge and a hinge needs a top part"
             )));
         }
+        if let Some((i, v)) = mesh.vertices.iter().enumerate().find(|(_, v)| {
+            v.iter()
+                .any(|x| !x.is_finite() || x.abs() > super::load::MAX_COORDINATE_M)
+        }) {
+            return Err(Error::Invalid(format!(
+                "{source}: vertex {i} is {v:?}: every coordinate must be finite and at most {} m",
+                super::load::MAX_COORDINATE_M
+            )));
+        }
         let warnings = closed_surface_report(&mesh);
         let symmetry_axis = symmetric(&category, &mesh).then_some([0.0, 1.0, 0.0]);
         let diameter = diameter(&mesh.vertices);
