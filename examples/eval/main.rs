@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use hopgpu::metrics::format::{pair_files, read_ground_truth, read_prediction};
+use hopgpu::metrics::format::{pair_files, read_pair};
 use hopgpu::metrics::{evaluate_sequence, Aggregator, EvalConfig, MdevMode, SymmetryMode};
 use serde::Serialize;
 
@@ -121,8 +121,8 @@ fn parse(args: &[String]) -> Result<Command, String> {
                 config.fps = v
                     .parse()
                     .ok()
-                    .filter(|f: &f64| *f > 0.0)
-                    .ok_or(format!("--fps: `{v}` is not a positive number"))?;
+                    .filter(|f: &f64| f.is_finite() && *f > 0.0 && *f <= 1e6)
+                    .ok_or(format!("--fps: `{v}` is not a frame rate (0 < F ≤ 10⁶)"))?;
             }
             other => return Err(format!("unknown argument `{other}`")),
         }
@@ -155,12 +155,33 @@ struct Report<'a> {
     config: &'a EvalConfig,
     num_sequences: usize,
     num_frames: usize,
-    /// NaN-mean over all valid frames (MDev: windows) of all sequences; null = undefined.
+    /// NaN-mean over all valid frames (MDev: windows) of all sequences; null = undefined (no
+    /// value entered the mean). Never infinite: see `check_reportable`.
     aggregate: BTreeMap<String, f64>,
     /// How many values entered each mean.
     counts: BTreeMap<String, usize>,
     per_sequence: BTreeMap<String, SequenceReport>,
     pending: Vec<&'static str>,
+}
+
+/// JSON has no NaN or infinity (serde_json writes `null`): a mean is written as `null` only
+/// when it is undefined — no value entered it (no valid frame, no window, no articulation or
+/// class to compare). An infinite mean, or a NaN one over values, is an error instead.
+fn check_reportable(
+    what: &str,
+    means: &BTreeMap<String, f64>,
+    counts: &BTreeMap<String, usize>,
+) -> Result<(), String> {
+    for (k, v) in means {
+        let n = counts.get(k).copied().unwrap_or(0);
+        if v.is_infinite() || (v.is_nan() && n > 0) {
+            return Err(format!(
+                "{what}: metric `{k}` is {v} over {n} value(s); it cannot be reported \
+                 (JSON would show it as null, like an undefined metric)"
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn run(o: &Options) -> Result<(), String> {
@@ -170,12 +191,17 @@ fn run(o: &Options) -> Result<(), String> {
     let mut per_sequence = BTreeMap::new();
     let mut rows = Vec::new();
     for p in &pairs {
-        let gt = read_ground_truth(&p.gt).map_err(|e| e.to_string())?;
-        let pred = read_prediction(&p.pred).map_err(|e| e.to_string())?;
+        let (pred, gt) = read_pair(p).map_err(|e| e.to_string())?;
         let m = evaluate_sequence(&p.name, &pred, &gt, &o.config)
             .map_err(|e| format!("{}: {e}", p.name))?;
         agg.add(&m);
         let means = m.means();
+        let counts: BTreeMap<String, usize> = m
+            .series
+            .iter()
+            .map(|(k, v)| (k.clone(), v.iter().filter(|x| !x.is_nan()).count()))
+            .collect();
+        check_reportable(&format!("sequence {}", p.name), &means, &counts)?;
         if o.per_sequence {
             rows.push((p.name.clone(), means.clone()));
         }
@@ -191,6 +217,7 @@ fn run(o: &Options) -> Result<(), String> {
         per_sequence.insert(p.name.clone(), report);
     }
     let aggregate = agg.finish();
+    check_reportable("the aggregate", &aggregate, &agg.counts())?;
     rows.push((o.method.clone(), aggregate.clone()));
     println!(
         "{} sequence(s), {} frames, MDev mode {:?}, symmetry {:?}\n",

@@ -186,9 +186,134 @@ fn check_hand(what: &str, hand: &HandFrames, frames: usize) -> Result<()> {
     Ok(())
 }
 
+/// Largest coordinate (absolute, metres) a point entering a metric may have: larger values
+/// are not metres (or are corrupt), and their squared distances overflow.
+pub const MAX_COORDINATE_M: f32 = 1e4;
+
+/// A value that enters a metric but is NaN, infinite or implausibly large.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BadValue {
+    /// In the prediction (else in the ground truth).
+    pub in_prediction: bool,
+    /// The tensor, by its file name (see `format::names`).
+    pub tensor: &'static str,
+    pub frame: usize,
+    /// The point within the frame (`None` for per-frame values such as `object.radian`).
+    pub point: Option<usize>,
+    pub value: f32,
+    /// Why the frame enters a metric (which flags are set).
+    pub because: &'static str,
+}
+
+impl std::fmt::Display for BadValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = if self.in_prediction {
+            "predicted"
+        } else {
+            "ground-truth"
+        };
+        let at = match self.point {
+            Some(i) => format!("frame {}, point {i}", self.frame),
+            None => format!("frame {}", self.frame),
+        };
+        let kind = if self.value.is_finite() {
+            format!(
+                "the implausible value {} (over {MAX_COORDINATE_M} m: not metres?)",
+                self.value
+            )
+        } else {
+            format!("{}", self.value)
+        };
+        write!(
+            f,
+            "{what} tensor `{}` holds {kind} at {at} (the first such value), in a frame that \
+             enters the metrics ({}); NaN and infinities are only allowed in frames whose \
+             flags are 0, and would otherwise silently drop out of the means",
+            self.tensor, self.because
+        )
+    }
+}
+
+/// Checks that every value entering a metric is finite (and points within
+/// [`MAX_COORDINATE_M`]): the object and `object.radian` in frames with `is_valid`, each hand
+/// where its flag and `is_valid` are set, in both files. Values in other frames are never
+/// used and may be anything (the format lets users fill them with NaN). Shapes must have
+/// been checked ([`check_pair`]); frames past a tensor's end are skipped.
+pub fn check_finite(pred: &Prediction, gt: &GroundTruth) -> std::result::Result<(), BadValue> {
+    use super::format::names;
+    let (rv, lv) = (gt.hand_valid(Side::Right), gt.hand_valid(Side::Left));
+    const OBJECT: &str = "is_valid set";
+    const RIGHT: &str = "right_valid and is_valid set";
+    const LEFT: &str = "left_valid and is_valid set";
+    let checks: [(bool, &'static str, &Frames, &[bool], &'static str); 10] = [
+        (false, names::OBJECT_VERTS, &gt.object, &gt.is_valid, OBJECT),
+        (
+            true,
+            names::OBJECT_VERTS,
+            &pred.object,
+            &gt.is_valid,
+            OBJECT,
+        ),
+        (false, names::RIGHT_VERTS, &gt.right.verts, &rv, RIGHT),
+        (false, names::RIGHT_JOINTS, &gt.right.joints, &rv, RIGHT),
+        (true, names::RIGHT_VERTS, &pred.right.verts, &rv, RIGHT),
+        (true, names::RIGHT_JOINTS, &pred.right.joints, &rv, RIGHT),
+        (false, names::LEFT_VERTS, &gt.left.verts, &lv, LEFT),
+        (false, names::LEFT_JOINTS, &gt.left.joints, &lv, LEFT),
+        (true, names::LEFT_VERTS, &pred.left.verts, &lv, LEFT),
+        (true, names::LEFT_JOINTS, &pred.left.joints, &lv, LEFT),
+    ];
+    for (in_prediction, tensor, frames, used, because) in checks {
+        for (t, _) in used.iter().enumerate().filter(|(_, u)| **u) {
+            let Some(points) = frames.get_frame(t) else {
+                continue;
+            };
+            let bad = points.iter().enumerate().find_map(|(i, p)| {
+                p.to_array()
+                    .into_iter()
+                    .find(|x| !x.is_finite() || x.abs() > MAX_COORDINATE_M)
+                    .map(|x| (i, x))
+            });
+            if let Some((i, value)) = bad {
+                return Err(BadValue {
+                    in_prediction,
+                    tensor,
+                    frame: t,
+                    point: Some(i),
+                    value,
+                    because,
+                });
+            }
+        }
+    }
+    for (in_prediction, radian) in [(false, &gt.radian), (true, &pred.radian)] {
+        let Some(r) = radian else { continue };
+        for (t, _) in gt.is_valid.iter().enumerate().filter(|(_, u)| **u) {
+            if let Some(&value) = r.get(t).filter(|x| !x.is_finite()) {
+                return Err(BadValue {
+                    in_prediction,
+                    tensor: names::RADIAN,
+                    frame: t,
+                    point: None,
+                    value,
+                    because: OBJECT,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Checks that a prediction fits its ground truth: same frames, same vertex counts, same
-/// optional fields present where a metric needs them to be comparable.
+/// optional fields present where a metric needs them to be comparable, and every value that
+/// enters a metric finite ([`check_finite`]).
 pub fn check_pair(pred: &Prediction, gt: &GroundTruth) -> Result<()> {
+    check_shapes(pred, gt)?;
+    check_finite(pred, gt).map_err(|b| Error::Invalid(b.to_string()))
+}
+
+/// The shape part of [`check_pair`].
+pub fn check_shapes(pred: &Prediction, gt: &GroundTruth) -> Result<()> {
     gt.validate()?;
     let t = gt.num_frames();
     check_hand("predicted right hand", &pred.right, t)?;
@@ -283,6 +408,64 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string()
             .contains("left_valid"));
+    }
+
+    #[test]
+    fn non_finite_values_entering_a_metric_are_errors_naming_tensor_and_frame() {
+        let mut gt = blank_gt(4, 3, 5);
+        gt.right_valid = vec![true, true, false, true];
+        gt.is_valid = vec![true, true, true, false];
+        let pred = pred_from(&gt);
+        assert!(check_pair(&pred, &gt).is_ok());
+        // All-NaN right-hand vertices used to drop out of the means (a better CDev!).
+        let mut p = pred.clone();
+        p.right.verts = Frames::from_fn(4, 3, |_, _| Vec3::NAN);
+        let e = check_pair(&p, &gt).unwrap_err().to_string();
+        assert!(
+            e.contains("predicted")
+                && e.contains("mano.v3d.cam.r")
+                && e.contains("frame 0, point 0"),
+            "{e}"
+        );
+        // Only in frames the flags leave out, they are allowed (the format says so).
+        let mut p = pred.clone();
+        p.right.verts = Frames::from_fn(4, 3, |t, _| if t >= 2 { Vec3::NAN } else { Vec3::ZERO });
+        assert!(check_pair(&p, &gt).is_ok());
+        let mut g = gt.clone();
+        g.object = Frames::from_fn(4, 5, |t, i| {
+            if (t, i) == (2, 4) {
+                Vec3::new(0.0, f32::INFINITY, 0.0)
+            } else {
+                Vec3::ZERO
+            }
+        });
+        let e = check_pair(&pred, &g).unwrap_err().to_string();
+        assert!(
+            e.contains("ground-truth")
+                && e.contains("object.v.cam")
+                && e.contains("frame 2, point 4")
+                && e.contains("inf"),
+            "{e}"
+        );
+        let mut g = gt.clone();
+        g.left.joints = Frames::from_fn(4, HAND_JOINTS, |t, i| {
+            if (t, i) == (1, 20) {
+                Vec3::splat(3.4e38)
+            } else {
+                Vec3::ZERO
+            }
+        });
+        let e = check_pair(&pred, &g).unwrap_err().to_string();
+        assert!(
+            e.contains("mano.j3d.cam.l") && e.contains("implausible"),
+            "{e}"
+        );
+        let mut p = pred.clone();
+        p.radian = Some(vec![0.0, f32::NAN, 0.0, f32::NAN]);
+        let mut g = gt.clone();
+        g.radian = Some(vec![0.0; 4]);
+        let e = check_pair(&p, &g).unwrap_err().to_string();
+        assert!(e.contains("object.radian") && e.contains("frame 1"), "{e}");
     }
 
     #[test]

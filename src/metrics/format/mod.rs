@@ -3,15 +3,18 @@
 //!
 //! Tensor names are ARCTIC's keys without their `pred.` / `targets.` prefix. Floats may be
 //! F16, BF16, F32 or F64 (read as f32, metres); integers any integer type; flags BOOL, any
-//! integer or float type (non-zero = true; NaN = false).
+//! integer or float type (non-zero = true; a NaN flag is an error). Values that enter a metric
+//! must be finite (see [`read_pair`]); frames whose flags are 0 may hold anything.
 //!
 //! [`read_prediction`] / [`read_ground_truth`] parse and check files, [`write_prediction`] /
-//! [`write_ground_truth`] write them, and [`pair_files`] matches the
+//! [`write_ground_truth`] write them, [`read_pair`] reads and checks a pair together, and
+//! [`pair_files`] matches the
 //! files of a predictions directory with those of a ground-truth directory.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::metrics::data::{check_finite, check_shapes, GroundTruth, Prediction};
 
 mod read;
 mod write;
@@ -46,6 +49,31 @@ pub struct SequencePair {
     pub name: String,
     pub pred: PathBuf,
     pub gt: PathBuf,
+}
+
+/// Reads a pair's two files and checks them together: shapes (see
+/// [`crate::metrics::data::check_pair`]), then every value that enters a metric finite and
+/// plausible ([`crate::metrics::data::check_finite`]); errors name the file at fault (both
+/// for a mismatch between them), the tensor and the first frame and point affected.
+pub fn read_pair(pair: &SequencePair) -> Result<(Prediction, GroundTruth)> {
+    let gt = read_ground_truth(&pair.gt)?;
+    let pred = read_prediction(&pair.pred)?;
+    check_shapes(&pred, &gt).map_err(|e| {
+        Error::Invalid(format!(
+            "{} does not fit {}: {e}",
+            pair.pred.display(),
+            pair.gt.display()
+        ))
+    })?;
+    if let Err(b) = check_finite(&pred, &gt) {
+        let file = if b.in_prediction {
+            &pair.pred
+        } else {
+            &pair.gt
+        };
+        return Err(Error::format(file.display().to_string(), b.to_string()));
+    }
+    Ok((pred, gt))
 }
 
 /// Pairs predictions with ground truth: two files make one pair; two directories pair each
@@ -126,6 +154,45 @@ pub(crate) mod tests {
         let dir = std::env::temp_dir().join(format!("hopgpu-format-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn read_pair_names_the_file_tensor_and_frame_of_a_nan() {
+        use crate::metrics::data::tests::{blank_gt, pred_from};
+        use crate::metrics::Frames;
+        use glam::Vec3;
+        let dir = tmp("nanpair");
+        let (pp, gp) = (dir.join("p.safetensors"), dir.join("g.safetensors"));
+        let mut gt = blank_gt(3, 4, 5);
+        gt.left_valid = vec![true, false, true];
+        write_ground_truth(&gp, &gt).unwrap();
+        let mut pred = pred_from(&gt);
+        // NaN in the left hand's frame 1 (not valid): allowed.
+        pred.left.verts = Frames::from_fn(3, 4, |t, _| if t == 1 { Vec3::NAN } else { Vec3::ZERO });
+        write_prediction(&pp, &pred).unwrap();
+        let pair = SequencePair {
+            name: "x".into(),
+            pred: pp.clone(),
+            gt: gp.clone(),
+        };
+        read_pair(&pair).unwrap();
+        // In frame 2 (valid): an error naming the prediction file, the tensor and the frame.
+        pred.left.verts = Frames::from_fn(3, 4, |t, i| {
+            if (t, i) == (2, 3) {
+                Vec3::NAN
+            } else {
+                Vec3::ZERO
+            }
+        });
+        write_prediction(&pp, &pred).unwrap();
+        let e = read_pair(&pair).unwrap_err().to_string();
+        assert!(
+            e.contains("p.safetensors")
+                && e.contains("mano.v3d.cam.l")
+                && e.contains("frame 2, point 3"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]

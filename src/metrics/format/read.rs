@@ -90,11 +90,16 @@ impl<'a> File<'a> {
         let v = self.require(name, &format!("[{t}] flags (1 = valid)"))?;
         self.per_frame_shape(name, &v, t)?;
         let vals = match v.dtype() {
-            Dtype::F16 | Dtype::BF16 | Dtype::F32 | Dtype::F64 => self
-                .floats(name, &v)?
-                .iter()
-                .map(|x| *x != 0.0 && !x.is_nan())
-                .collect(),
+            Dtype::F16 | Dtype::BF16 | Dtype::F32 | Dtype::F64 => {
+                let f = self.floats(name, &v)?;
+                if let Some(t) = f.iter().position(|x| x.is_nan()) {
+                    // A NaN flag would silently drop its frame from every mean.
+                    return Err(self.err(format!(
+                        "tensor `{name}` holds NaN at frame {t}: a flag is 0 (not valid) or non-zero (valid)"
+                    )));
+                }
+                f.iter().map(|x| *x != 0.0).collect()
+            }
             _ => self.ints(name, &v)?.iter().map(|x| *x != 0).collect(),
         };
         Ok(vals)
@@ -386,6 +391,37 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("safetensors"));
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_nan_flag_is_an_error_naming_the_tensor_and_frame() {
+        let dir = tmp("nanflag");
+        let p = dir.join("gt.safetensors");
+        let mut t = vec![];
+        for (n, shape) in [
+            (names::OBJECT_VERTS, vec![2, 1, 3]),
+            (names::RIGHT_VERTS, vec![2, 4, 3]),
+            (names::LEFT_VERTS, vec![2, 4, 3]),
+            (names::RIGHT_JOINTS, vec![2, 21, 3]),
+            (names::LEFT_JOINTS, vec![2, 21, 3]),
+        ] {
+            let (d, s, b) = zeros_f32(&shape);
+            t.push((n, d, s, b));
+        }
+        t.push((names::IS_VALID, Dtype::U8, vec![2], vec![1, 1]));
+        t.push((names::RIGHT_VALID, Dtype::U8, vec![2], vec![1, 1]));
+        let flags = [1.0f32, f32::NAN]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        t.push((names::LEFT_VALID, Dtype::F32, vec![2], flags));
+        write_raw(&p, &t);
+        let e = read_ground_truth(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("gt.safetensors") && e.contains("left_valid") && e.contains("frame 1"),
+            "{e}"
+        );
         std::fs::remove_dir_all(dir).ok();
     }
 
