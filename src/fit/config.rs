@@ -45,6 +45,9 @@ pub struct LossWeights {
     pub hand_contact: f32,
 }
 
+/// Most optimiser steps a stage may be given (the published schedule uses 500).
+pub const MAX_STAGE_STEPS: usize = 100_000;
+
 /// Everything EC-fit can be told.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -122,10 +125,11 @@ impl Default for FitConfig {
 impl FitConfig {
     /// Reads a JSON object with any subset of the fields (the rest keep their defaults).
     pub fn from_json(path: &std::path::Path) -> Result<FitConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
         let c: FitConfig = serde_json::from_str(&text)
             .map_err(|e| Error::format(path.display().to_string(), format!("fit config: {e}")))?;
-        c.validate()?;
+        c.validate()
+            .map_err(|e| Error::format(path.display().to_string(), e.to_string()))?;
         Ok(c)
     }
 
@@ -141,14 +145,14 @@ impl FitConfig {
         if self.steps_per_submit == 0 || self.steps_per_submit > 200 {
             return bad("steps_per_submit (1..=200)");
         }
-        if self.sigma.is_nan()
+        if !self.sigma.is_finite()
             || self.sigma <= 0.0
             || self.faces_per_pixel == 0
             || self.faces_per_pixel > 128
         {
             return bad("sigma / faces_per_pixel");
         }
-        if self.sdf_pitch.is_nan() || self.sdf_pitch < 5e-4 {
+        if !self.sdf_pitch.is_finite() || self.sdf_pitch < 5e-4 {
             return bad("sdf_pitch (≥ 0.5 mm)");
         }
         if !(self.window_margin >= 0.0 && self.window_margin <= 2.0) {
@@ -164,6 +168,37 @@ impl FitConfig {
                     return bad(n);
                 }
             }
+            if s.steps > MAX_STAGE_STEPS {
+                return Err(Error::Invalid(format!(
+                    "fit setting `{n}.steps` = {} is out of range (0..={MAX_STAGE_STEPS})",
+                    s.steps
+                )));
+            }
+        }
+        let w = &self.weights;
+        for (n, v) in [
+            ("contact", w.contact),
+            ("object_mask", w.object_mask),
+            ("object_centroid", w.object_centroid),
+            ("object_penetration", w.object_penetration),
+            ("scale", w.scale),
+            ("hand_mask", w.hand_mask),
+            ("hand_centroid", w.hand_centroid),
+            ("hand_penetration", w.hand_penetration),
+            ("hand_regulariser", w.hand_regulariser),
+            ("hand_contact", w.hand_contact),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::Invalid(format!(
+                    "fit setting `weights.{n}` = {v} must be a finite number ≥ 0"
+                )));
+            }
+        }
+        if !self.adam_betas.iter().all(|b| (0.0..1.0).contains(b)) {
+            return bad("adam_betas (each in [0, 1))");
+        }
+        if !(self.adam_eps.is_finite() && self.adam_eps > 0.0) {
+            return bad("adam_eps (> 0)");
         }
         Ok(())
     }

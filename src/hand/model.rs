@@ -77,9 +77,13 @@ pub struct ManoModel {
     pub hands_mean: Vec<f32>,
 }
 
-fn int_of(v: f32, what: &str) -> Result<i64> {
+/// `v` as an integer; errors name the file (`source`) and the element.
+fn int_of(v: f32, what: &str, source: &str) -> Result<i64> {
     if !v.is_finite() || v.fract() != 0.0 {
-        return Err(Error::Invalid(format!("{what} holds {v}, not an integer")));
+        return Err(Error::format(
+            source,
+            format!("`{what}` holds {v}, not an integer"),
+        ));
     }
     Ok(v as i64)
 }
@@ -142,7 +146,11 @@ impl ManoModel {
         }
         let mut parents = [None; NUM_JOINTS];
         for (j, p) in parents.iter_mut().enumerate() {
-            let v = int_of(kintree[j], &format!("{prefix}kintree_table[0][{j}]"))?;
+            let v = int_of(
+                kintree[j],
+                &format!("{prefix}kintree_table[0][{j}]"),
+                store.source(),
+            )?;
             if j == 0 {
                 continue;
             }
@@ -158,7 +166,7 @@ impl ManoModel {
         for (i, tri) in f.chunks_exact(3).enumerate() {
             let mut t = [0u32; 3];
             for k in 0..3 {
-                let v = int_of(tri[k], &format!("{prefix}f[{i}][{k}]"))?;
+                let v = int_of(tri[k], &format!("{prefix}f[{i}][{k}]"), store.source())?;
                 if v < 0 || v as usize >= NUM_VERTS {
                     return Err(Error::Invalid(format!(
                         "{}: `{prefix}f[{i}]` refers to vertex {v}, outside 0..{NUM_VERTS}",
