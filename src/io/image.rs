@@ -45,7 +45,36 @@ pub fn load_image(path: impl AsRef<Path>) -> Result<image::DynamicImage> {
         .map_err(corrupt)?;
     let (w, h) = image::ImageDecoder::dimensions(&decoder);
     check_image_size(&name, w, h)?;
+    check_data_size(&name, format, bytes.len(), w, h)?;
     image::DynamicImage::from_decoder(decoder).map_err(corrupt)
+}
+
+/// Refuses a header whose size the file cannot hold: a PNG's pixel data is at least one bit a
+/// pixel and one filter byte a row, which deflate shrinks at most 1032:1; a (Huffman-coded)
+/// JPEG spends at least one bit on each 8×8 block. Found by fuzzing: a 685-byte JPEG claiming
+/// 16384×16384 decoded, padded, for seconds into 768 MiB.
+fn check_data_size(
+    name: &str,
+    format: image::ImageFormat,
+    file_bytes: usize,
+    width: u32,
+    height: u32,
+) -> Result<()> {
+    let (w, h, n) = (u64::from(width), u64::from(height), file_bytes as u64);
+    let fits = match format {
+        image::ImageFormat::Png => n.saturating_mul(1032) >= h * (1 + w / 8),
+        _ => n.saturating_mul(512) >= w * h,
+    };
+    if fits {
+        Ok(())
+    } else {
+        Err(Error::format(
+            name,
+            format!(
+                "a {width}×{height} {format:?} image cannot fit in {file_bytes} bytes: the file is truncated or corrupt"
+            ),
+        ))
+    }
 }
 
 /// Refuses an empty picture, or one over [`MAX_IMAGE_SIDE`] a side or [`MAX_IMAGE_PIXELS`].
@@ -318,10 +347,43 @@ mod tests {
             msg.contains("corrupt") && !msg.contains("too large"),
             "{msg}"
         );
+        // A header the file is far too small for is refused before decoding.
+        std::fs::write(&p, png_header_only(16384, 16384)).unwrap();
+        let msg = load_rgb(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("cannot fit in") && msg.contains("truncated"),
+            "{msg}"
+        );
         assert!(check_image_size("x", 0, 5)
             .unwrap_err()
             .to_string()
             .contains("no pixels"));
+        let _ = std::fs::remove_file(p);
+    }
+
+    #[test]
+    fn a_tiny_jpeg_claiming_a_huge_size_is_refused_without_decoding() {
+        // Found by fuzzing: 685 bytes decoded, padded, into a 16384² image for seconds.
+        let img = image::RgbImage::from_pixel(16, 8, image::Rgb([200, 120, 40]));
+        let mut bytes = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 90)
+            .encode_image(&img)
+            .unwrap();
+        let sof = (0..bytes.len() - 9)
+            .find(|&i| bytes[i] == 0xff && bytes[i + 1] == 0xc0)
+            .unwrap();
+        bytes[sof + 5..sof + 9].copy_from_slice(&[0x40, 0x00, 0x40, 0x00]);
+        let p = temp("tiny-huge.jpg");
+        std::fs::write(&p, &bytes).unwrap();
+        let start = std::time::Instant::now();
+        let msg = load_rgb(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("tiny-huge.jpg")
+                && msg.contains("16384×16384")
+                && msg.contains("cannot fit"),
+            "{msg}"
+        );
+        assert!(start.elapsed().as_secs_f64() < 1.0);
         let _ = std::fs::remove_file(p);
     }
 
