@@ -213,6 +213,14 @@ fn bad_scale_json_names_the_key() {
         r#"{"diameter": 0.07, "longest_side": 21}"#
     )
     .contains("`longest_side` = 21 m is implausible"));
+    // Found by fuzzing: 1e-45 and 1e-300 m scaled templates to nothing.
+    for tiny in ["1e-45", "1e-300", "0.0009"] {
+        let j = format!(r#"{{"diameter": {tiny}}}"#);
+        assert!(
+            e(Category::Plate, &j).contains("implausible (under 0.001 m)"),
+            "{tiny}"
+        );
+    }
     assert!(e(Category::Plate, r#"{"diameter": 0.2, "height": 0.02}"#)
         .contains("unexpected key `height`"));
     assert!(

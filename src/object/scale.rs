@@ -18,6 +18,12 @@ use crate::error::{Error, Result};
 
 /// Largest plausible dimension: anything above is a unit mistake or a bad estimate.
 pub const MAX_DIMENSION_M: f32 = 2.0;
+/// A glass's top and bottom diameters are measured in these fractions of its height.
+const GLASS_BAND: f32 = 0.05;
+
+/// Smallest plausible dimension (1 mm): below, a template would be scaled to (almost)
+/// nothing — 1e-300 even becomes 0 as f32.
+pub const MIN_DIMENSION_M: f32 = 1e-3;
 
 /// Target dimensions in metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,7 +58,7 @@ pub fn keys_of(category: &Category) -> Option<&'static [&'static str]> {
 
 impl DegreesOfScale {
     /// Parses the VLM's JSON object for `category`; missing, unknown, non-numeric,
-    /// non-positive or implausible (over 2 m) values are errors naming the key.
+    /// non-positive or implausible (over 2 m, under 1 mm) values are errors naming the key.
     pub fn from_json(category: &Category, json: &str) -> Result<DegreesOfScale> {
         let keys = keys_of(category).ok_or_else(|| {
             Error::Invalid(format!(
@@ -84,6 +90,9 @@ impl DegreesOfScale {
                 }
                 Some(Some(x)) if x > MAX_DIMENSION_M as f64 => problems.push(format!(
                     "`{k}` = {x} m is implausible (over {MAX_DIMENSION_M} m)"
+                )),
+                Some(Some(x)) if x < MIN_DIMENSION_M as f64 => problems.push(format!(
+                    "`{k}` = {x} m is implausible (under {MIN_DIMENSION_M} m)"
                 )),
                 Some(Some(x)) => vals.push(x as f32),
             }
@@ -149,7 +158,7 @@ pub fn measure(t: &Template) -> Result<DegreesOfScale> {
     let height = hi - lo;
     Ok(match &t.category {
         Category::Glass => {
-            let band = 0.05 * height;
+            let band = GLASS_BAND * height;
             DegreesOfScale::Glass {
                 diameter_top: body_diameter(t, |v| v[1] >= hi - band),
                 diameter_bottom: body_diameter(t, |v| v[1] <= lo + band),
@@ -188,7 +197,8 @@ pub fn measure(t: &Template) -> Result<DegreesOfScale> {
 /// A copy of `t` scaled non-uniformly to `target` (the variant must fit the category):
 /// * height-type categories: the body's radius by diameter ratio, heights by the height ratio;
 ///   a handle keeps its shape, is stretched in y with the body and moved out with the rim;
-/// * glass: the radius factor varies linearly with height from the bottom to the top ratio;
+/// * glass: the radius factor is the bottom ratio in the bottom 5 % of the height, the top
+///   ratio in the top 5 %, and varies linearly in between;
 /// * pan, saucepan: the body uniformly by the diameter ratio; the handle moves with the rim
 ///   and is stretched along x so that the overall length is `longest_side`;
 /// * plate: the radius by the diameter ratio, thickness unchanged.
@@ -265,7 +275,11 @@ pub fn scale_to(t: &Template, target: &DegreesOfScale) -> Result<Template> {
         ) => {
             let (st, sb, sy) = (t1 / t0, b1 / b0, h1 / h0);
             for v in verts.iter_mut() {
-                let u = ((v[1] - lo) / (hi - lo)).clamp(0.0, 1.0);
+                // Constant in the measuring bands, so that they measure the targets exactly
+                // whatever the ratio (found by fuzzing: a linear ramp over the whole height
+                // put a 15:1 glass's top 18 % off); linear between them.
+                let u = (v[1] - lo) / (hi - lo);
+                let u = ((u - GLASS_BAND) / (1.0 - 2.0 * GLASS_BAND)).clamp(0.0, 1.0);
                 let sr = sb + (st - sb) * u;
                 *v = [v[0] * sr, lo + (v[1] - lo) * sy, v[2] * sr];
             }
