@@ -9,6 +9,7 @@ mod camera;
 mod contact;
 mod elementwise;
 mod fit;
+mod fuzz;
 mod golden;
 mod hand;
 mod hopformer;
