@@ -157,5 +157,5 @@ pub static BBOX: Target = Target {
     run: bbox_run,
     max_len: 1 << 12,
     alloc_limit: 64 << 20,
-    test_iterations: 20000,
+    test_iterations: 100000,
 };

@@ -120,7 +120,7 @@ pub static OBJ_TEXT: Target = Target {
     run: obj_text_run,
     max_len: 1 << 15,
     alloc_limit: 64 << 20,
-    test_iterations: 12000,
+    test_iterations: 60000,
 };
 
 /// Checks a template the loaders returned: finite, plausible vertices, faces inside, a
@@ -261,5 +261,5 @@ pub static DEGREES_OF_SCALE: Target = Target {
     run: dos_run,
     max_len: 1 << 14,
     alloc_limit: 64 << 20,
-    test_iterations: 3000,
+    test_iterations: 15000,
 };

@@ -107,7 +107,7 @@ pub static WEIGHTS: Target = Target {
     run: weights_run,
     max_len: 1 << 16,
     alloc_limit: 64 << 20,
-    test_iterations: 6000,
+    test_iterations: 30000,
 };
 
 // ------------------------------------------------------------------------------------------
@@ -225,7 +225,7 @@ pub static MANO: Target = Target {
     run: mano_run,
     max_len: 4 << 20,
     alloc_limit: 64 << 20,
-    test_iterations: 1200,
+    test_iterations: 4000,
 };
 
 // ------------------------------------------------------------------------------------------
@@ -291,5 +291,5 @@ pub static HOPFORMER_CONFIG: Target = Target {
     run: config_run,
     max_len: 1 << 16,
     alloc_limit: 64 << 20,
-    test_iterations: 5000,
+    test_iterations: 30000,
 };
