@@ -47,6 +47,9 @@ pub struct LossWeights {
     pub hand_contact: f32,
 }
 
+/// Most optimiser steps a stage may be given (the published schedule uses 500).
+pub const MAX_STAGE_STEPS: usize = 100_000;
+
 /// Everything EC-fit can be told.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -133,10 +136,11 @@ impl Default for FitConfig {
 impl FitConfig {
     /// Reads a JSON object with any subset of the fields (the rest keep their defaults).
     pub fn from_json(path: &std::path::Path) -> Result<FitConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
         let c: FitConfig = serde_json::from_str(&text)
             .map_err(|e| Error::format(path.display().to_string(), format!("fit config: {e}")))?;
-        c.validate()?;
+        c.validate()
+            .map_err(|e| Error::format(path.display().to_string(), e.to_string()))?;
         Ok(c)
     }
 
@@ -161,7 +165,7 @@ impl FitConfig {
             ("stage2", &self.stage2),
             ("stage3", &self.stage3),
         ] {
-            c.count(&format!("{n}.steps"), s.steps, 0, 1_000_000);
+            c.count(&format!("{n}.steps"), s.steps, 0, MAX_STAGE_STEPS);
             for (f, v) in [
                 ("lr_rotation", s.lr_rotation),
                 ("lr_translation", s.lr_translation),

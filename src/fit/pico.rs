@@ -50,7 +50,7 @@ struct Region {
 
 /// Reads `path` against an object of `faces` (vertex ids of each face) and `vertices`.
 pub fn load(path: &Path, faces: &[[u32; 3]], vertices: usize) -> Result<PicoContacts> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
     parse(&path.display().to_string(), &text, faces, vertices)
 }
 

@@ -91,7 +91,7 @@ impl DenseHand {
 /// [`DenseHand::dense_to_sparse`] is the nearest-vertex rule on the model's own template. The
 /// file is not shipped: pass the user's copy.
 pub fn load_dense_to_sparse(path: &std::path::Path, side: super::Side) -> Result<Vec<u32>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
     parse_dense_to_sparse(&path.display().to_string(), &text, side)
 }
 

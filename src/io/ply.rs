@@ -82,7 +82,7 @@ const MAX_POLYGON: usize = 64;
 /// Reads a PLY file.
 pub fn load(path: impl AsRef<Path>) -> Result<PlyMesh> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = super::read_file(path, super::MAX_MESH_FILE_BYTES)?;
     parse(&path.display().to_string(), &bytes)
 }
 

@@ -246,7 +246,7 @@ impl Pickle {
     /// Reads and parses a whole file.
     pub fn open(path: impl AsRef<std::path::Path>, allow: &Allow) -> Result<Pickle> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = super::read_file(path, super::MAX_PICKLE_FILE_BYTES)?;
         Self::parse(&path.display().to_string(), &bytes, allow)
     }
 
