@@ -24,6 +24,7 @@ pub mod eval;
 pub mod image;
 pub mod mutate;
 pub mod object;
+pub mod readers;
 pub mod sample;
 pub mod weights;
 
@@ -145,6 +146,10 @@ pub fn targets() -> Vec<&'static Target> {
         &eval::PREDICTION,
         &eval::GROUND_TRUTH,
         &eval::EVAL_PAIR,
+        &readers::PICKLE,
+        &readers::MANO_PICKLE,
+        &readers::PLY,
+        &readers::PICO,
     ]
 }
 

@@ -119,6 +119,26 @@ fn fuzz_eval_pair() {
 }
 
 #[test]
+fn fuzz_pickle() {
+    bounded("pickle");
+}
+
+#[test]
+fn fuzz_mano_pickle() {
+    bounded("mano_pickle");
+}
+
+#[test]
+fn fuzz_ply() {
+    bounded("ply");
+}
+
+#[test]
+fn fuzz_pico() {
+    bounded("pico");
+}
+
+#[test]
 fn fuzz_every_target_has_a_test() {
     let src = include_str!("tests.rs");
     for t in targets() {

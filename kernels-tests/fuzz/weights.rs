@@ -4,7 +4,7 @@
 //! elsewhere).
 
 use super::mutate;
-use super::{first_line, rejected_naming, Ctx, Outcome, Rng, Target};
+use super::{rejected_naming, Ctx, Outcome, Rng, Target};
 use hopgpu::hand::model::{NUM_BETAS, NUM_FACES, NUM_JOINTS, NUM_POSE_FEATURES, NUM_VERTS};
 use hopgpu::hand::{ManoModel, Side};
 use hopgpu::hopformer::model::HopformerConfig;
@@ -265,27 +265,28 @@ fn config_run(_: &mut Ctx, input: &[u8]) -> Outcome {
         Ok(c) => c,
         Err(e) => return Outcome::Rejected(e.to_string()),
     };
-    // Validation belongs to another engineer: its panics are reported, not failed on.
-    match std::panic::catch_unwind(|| c.validate()) {
-        Ok(Ok(())) => Outcome::Accepted,
-        Ok(Err(e)) => Outcome::Rejected(e.to_string()),
-        Err(p) => {
-            let msg = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            Outcome::Known(format!(
-                "HopformerConfig::validate panics: {}",
-                first_line(&msg)
-            ))
+    // A panic here is a finding like any other (the run catches it); a refusal must name a
+    // field, and an accepted config must describe a model of bounded size.
+    match c.validate() {
+        Ok(()) => {
+            let params: u64 = hopgpu::hopformer::weights::tensor_specs(&c)
+                .iter()
+                .map(|(_, s)| s.iter().map(|&d| d as u64).product::<u64>())
+                .sum();
+            if params > 1 << 33 {
+                Outcome::Bug(format!("validate accepted {params} parameters"))
+            } else {
+                Outcome::Accepted
+            }
         }
+        Err(e) => Outcome::Rejected(e.to_string()),
     }
 }
 
 pub static HOPFORMER_CONFIG: Target = Target {
     name: "hopformer_config",
-    about: "the HOPformer config JSON: serde parse + HopformerConfig::validate (its panics are known issues owned elsewhere)",
+    about:
+        "the HOPformer config JSON: serde parse + HopformerConfig::validate (every field bounded)",
     seeds: config_seeds,
     mutate: config_mutate,
     run: config_run,
