@@ -479,3 +479,45 @@ fn fit_is_bit_identical_run_to_run() {
         assert_eq!(r.best, runs[0].best);
     }
 }
+
+#[test]
+fn a_hand_given_as_a_binary_ply_keeps_its_own_faces() {
+    // WiLoR writes `{side}_hand_posed_mesh.ply` in trimesh's binary layout: float x y z, then
+    // `list uchar int vertex_indices`.
+    let s = sample();
+    let dir = tmp("ply-hand");
+    s.sample.save(&dir).unwrap();
+    let faces: Vec<[u32; 3]> = model().faces.clone();
+    let mut ply = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\n\
+         property float y\nproperty float z\nelement face {}\n\
+         property list uchar int vertex_indices\nend_header\n",
+        s.true_hand.len() / 3,
+        faces.len()
+    )
+    .into_bytes();
+    for x in &s.true_hand {
+        ply.extend(x.to_le_bytes());
+    }
+    for f in &faces {
+        ply.push(3);
+        for &i in f {
+            ply.extend((i as i32).to_le_bytes());
+        }
+    }
+    std::fs::write(dir.join("right_hand_posed_mesh.ply"), ply).unwrap();
+    let text = std::fs::read_to_string(dir.join("sample.json")).unwrap();
+    let mut j: serde_json::Value = serde_json::from_str(&text).unwrap();
+    j["hand"] = serde_json::json!({"side": "right", "mesh": "right_hand_posed_mesh.ply"});
+    std::fs::write(dir.join("sample.json"), j.to_string()).unwrap();
+    let back = Sample::load(&dir).unwrap();
+    match &back.hand {
+        hopgpu::fit::HandInit::Mesh(m) => {
+            assert_eq!(m.vertices, s.true_hand);
+            assert_eq!(m.faces, faces);
+        }
+        other => panic!("not a mesh hand: {other:?}"),
+    }
+    assert_eq!(back.hand_faces(), Some(&faces[..]));
+    let _ = std::fs::remove_dir_all(&dir);
+}

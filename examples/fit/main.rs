@@ -206,7 +206,11 @@ fn run(a: Args) -> hopgpu::Result<()> {
     );
     let start = Instant::now();
     let r = fit::fit(&gpu, &sample, &model, &cfg, &mut |p| bar(p, start))?;
-    fit::output::write(&a.out, &sample, &r, &model.closed_faces())?;
+    // A mesh hand is drawn with its own faces; a MANO hand with the model's closed surface.
+    let hand_faces = sample
+        .hand_faces()
+        .map_or_else(|| model.closed_faces(), <[_]>::to_vec);
+    fit::output::write(&a.out, &sample, &r, &hand_faces)?;
     println!(
         "best initialisation {} ({}), scale {:.3}, stages {:.1} / {:.1} / {:.1} s",
         r.best, r.init_names[r.best], r.scale, r.seconds[0], r.seconds[1], r.seconds[2]

@@ -276,7 +276,7 @@ fn sample_run(ctx: &mut Ctx, input: &[u8]) -> Outcome {
                 return Outcome::Bug("non-finite contact point".into());
             }
             if let HandInit::Mesh(v) = &s.hand {
-                if v.iter().any(|x| !x.is_finite()) {
+                if v.vertices.iter().any(|x| !x.is_finite()) {
                     return Outcome::Bug("non-finite hand mesh".into());
                 }
             }

@@ -39,7 +39,7 @@ use problem::{LOG_SCALE, OBJECT_PARAMS};
 
 pub use config::FitConfig;
 pub use problem::Problem;
-pub use sample::{HandInit, ManoParams, Sample};
+pub use sample::{HandInit, HandMesh, ManoParams, Sample};
 
 use object_stage::{ObjectStage, ObjectTerms};
 

@@ -11,7 +11,7 @@
 //!   of it; the object template within 10 m of its origin.
 //! * a visible hand: the hand mask is not empty (stage 3 fits its silhouette to it).
 
-use super::sample::{HandInit, Sample};
+use super::sample::{HandInit, HandMesh, Sample};
 use crate::error::{Error, Result};
 
 /// Farthest plausible hand from the camera (metres).
@@ -62,7 +62,7 @@ pub fn check(s: &Sample) -> Result<()> {
                 )));
             }
         }
-        HandInit::Mesh(v) => {
+        HandInit::Mesh(HandMesh { vertices: v, .. }) => {
             let far = v.chunks_exact(3).position(|p| {
                 let d = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
                 !(d <= MAX_HAND_DISTANCE_M && p[2] > 0.0)

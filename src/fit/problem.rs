@@ -141,7 +141,7 @@ pub struct Problem {
 /// The posed 778-vertex hand of an initialisation.
 pub fn initial_hand(model: &ManoModel, hand: &HandInit) -> Vec<f32> {
     match hand {
-        HandInit::Mesh(v) => v.clone(),
+        HandInit::Mesh(m) => m.vertices.clone(),
         HandInit::Mano(m) => {
             let t = [m.transl[0], m.transl[1], m.transl[2]];
             forward_cpu(

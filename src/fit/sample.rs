@@ -165,8 +165,17 @@ fn yes() -> bool {
 pub enum HandInit {
     /// MANO parameters.
     Mano(ManoParams),
-    /// A posed 778-vertex hand [778 × 3], camera frame, metres.
-    Mesh(Vec<f32>),
+    /// A posed 778-vertex hand, with its own faces.
+    Mesh(HandMesh),
+}
+
+/// A hand given as a posed mesh (e.g. WiLoR's `{side}_hand_posed_mesh.ply`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HandMesh {
+    /// Vertices [778 × 3], camera frame, metres.
+    pub vertices: Vec<f32>,
+    /// The file's own triangles (empty when it has none); outputs draw the hand with them.
+    pub faces: Vec<[u32; 3]>,
 }
 
 /// One bijective contact pair.
@@ -439,7 +448,7 @@ impl Sample {
                 )));
             }
         }
-        if let HandInit::Mesh(v) = &self.hand {
+        if let HandInit::Mesh(HandMesh { vertices: v, .. }) = &self.hand {
             if v.len() != NUM_VERTS * 3 {
                 return Err(Error::Invalid(format!(
                     "hand.mesh has {} vertices, expected {NUM_VERTS}",
@@ -448,6 +457,15 @@ impl Sample {
             }
         }
         super::plausible::check(self)
+    }
+
+    /// The faces to draw the hand with in outputs: a mesh hand's own (when its file has them),
+    /// else `None` (use the MANO model's closed faces).
+    pub fn hand_faces(&self) -> Option<&[[u32; 3]]> {
+        match &self.hand {
+            HandInit::Mesh(m) if !m.faces.is_empty() => Some(&m.faces),
+            _ => None,
+        }
     }
 
     /// What is suspicious but not wrong, for the caller to show: the object template's
@@ -500,62 +518,64 @@ fn check_rotation(m: &[f32; 9]) -> Result<()> {
     Ok(())
 }
 
-/// A posed 778-vertex hand from OBJ or ASCII PLY (vertex positions only).
-fn load_hand_mesh(path: &Path) -> Result<Vec<f32>> {
-    let text = crate::io::read_text(path, crate::io::MAX_MESH_FILE_BYTES)?;
-    let bad = |m: String| Error::format(path.display().to_string(), m);
-    let mut v = Vec::new();
+/// A posed 778-vertex hand from PLY (ASCII or binary, as WiLoR writes
+/// `{side}_hand_posed_mesh.ply`) or OBJ, with the file's own faces (empty if it has none).
+fn load_hand_mesh(path: &Path) -> Result<HandMesh> {
+    let name = path.display().to_string();
+    let bad = |m: String| Error::format(name.clone(), m);
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    if ext.eq_ignore_ascii_case("ply") {
-        let mut lines = text.lines();
-        let mut count = None;
-        for line in lines.by_ref() {
-            let t: Vec<&str> = line.split_whitespace().collect();
-            match t.as_slice() {
-                ["format", f, ..] if *f != "ascii" => {
-                    return Err(bad(format!("PLY format `{f}`: only ascii is read")))
-                }
-                ["element", "vertex", n] => count = n.parse::<usize>().ok(),
-                ["end_header"] => break,
-                _ => {}
-            }
-        }
-        let n = count.ok_or_else(|| bad("PLY header has no `element vertex N`".into()))?;
-        for (i, line) in lines.take(n).enumerate() {
-            let xyz: Vec<f32> = line
-                .split_whitespace()
-                .take(3)
-                .map(|s| s.parse::<f32>())
-                .collect::<std::result::Result<_, _>>()
-                .map_err(|_| bad(format!("PLY vertex {i}: `{line}`")))?;
-            if xyz.len() != 3 {
-                return Err(bad(format!("PLY vertex {i}: `{line}`")));
-            }
-            v.extend(xyz);
-        }
+    let (vertices, faces) = if ext.eq_ignore_ascii_case("ply") {
+        let m = crate::io::ply::parse(
+            &name,
+            &crate::io::read_file(path, crate::io::MAX_MESH_FILE_BYTES)?,
+        )?;
+        (m.vertices.concat(), m.faces)
     } else {
+        let text = crate::io::read_text(path, crate::io::MAX_MESH_FILE_BYTES)?;
+        let mut v = Vec::new();
+        let mut f = Vec::new();
         for (i, line) in text.lines().enumerate() {
+            let at = || bad(format!("line {}: `{line}`", i + 1));
             if let Some(rest) = line.strip_prefix("v ") {
                 let xyz: Vec<f32> = rest
                     .split_whitespace()
                     .take(3)
                     .map(|s| s.parse::<f32>())
                     .collect::<std::result::Result<_, _>>()
-                    .map_err(|_| bad(format!("line {}: `{line}`", i + 1)))?;
+                    .map_err(|_| at())?;
                 if xyz.len() != 3 {
-                    return Err(bad(format!("line {}: `{line}`", i + 1)));
+                    return Err(at());
                 }
                 v.extend(xyz);
+            } else if let Some(rest) = line.strip_prefix("f ") {
+                // `f a b c …`, each `index[/uv[/normal]]`, 1-based or negative (relative).
+                let nv = (v.len() / 3) as i64;
+                let ids: Vec<u32> = rest
+                    .split_whitespace()
+                    .map(|t| {
+                        let k: i64 = t.split('/').next().unwrap_or("").parse().ok()?;
+                        let k = if k < 0 { nv + k } else { k - 1 };
+                        (0..nv).contains(&k).then_some(k as u32)
+                    })
+                    .collect::<Option<_>>()
+                    .ok_or_else(at)?;
+                if ids.len() < 3 {
+                    return Err(at());
+                }
+                for j in 1..ids.len() - 1 {
+                    f.push([ids[0], ids[j], ids[j + 1]]);
+                }
             }
         }
-    }
-    if v.len() != NUM_VERTS * 3 || v.iter().any(|x| !x.is_finite()) {
+        (v, f)
+    };
+    if vertices.len() != NUM_VERTS * 3 || vertices.iter().any(|x| !x.is_finite()) {
         return Err(bad(format!(
             "hand mesh has {} vertices (expected {NUM_VERTS}) or a non-finite coordinate",
-            v.len() / 3
+            vertices.len() / 3
         )));
     }
-    Ok(v)
+    Ok(HandMesh { vertices, faces })
 }
 
 impl Sample {
@@ -590,8 +610,13 @@ impl Sample {
         )?;
         let hand = match &self.hand {
             HandInit::Mano(m) => serde_json::json!({"side": side_name(self.side), "mano": m}),
-            HandInit::Mesh(v) => {
-                crate::io::obj::write_obj(dir.join("hand.obj"), "hand initialisation", v, &[])?;
+            HandInit::Mesh(m) => {
+                crate::io::obj::write_obj(
+                    dir.join("hand.obj"),
+                    "hand initialisation",
+                    &m.vertices,
+                    &m.faces,
+                )?;
                 serde_json::json!({"side": side_name(self.side), "mesh": "hand.obj"})
             }
         };
