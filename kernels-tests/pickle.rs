@@ -200,3 +200,44 @@ fn mano_reads_from_its_official_pickle_layout_as_from_safetensors() {
         "{e}"
     );
 }
+
+#[test]
+fn wilor_output_becomes_the_mano_parameters_ecfit_derives() {
+    use hopgpu::fit::wilor_output::WilorOutput;
+    let w = WilorOutput::load(&fixture("wilor_output.pkl")).unwrap();
+    let want = json("expected_wilor.json");
+    for (side, name) in [(Side::Right, "right"), (Side::Left, "left")] {
+        let hand = w.side(side).unwrap();
+        assert_eq!(hand.focal_length, 8906.25);
+        assert_eq!(hand.img_size, [456.0, 256.0]);
+        assert_eq!(hand.box_size, 96.0);
+        assert_eq!(hand.vertices.len(), 778 * 3);
+        let m = hand.mano_params(side);
+        let go: Vec<f64> = want[name]["global_orient"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        for k in 0..3 {
+            assert!(
+                (m.global_orient[k] as f64 - go[k]).abs() < 1e-5,
+                "{name} {k}"
+            );
+        }
+        let hp: Vec<f32> = want[name]["hand_pose"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(m.hand_pose, hp);
+        assert_eq!(m.transl, [0.05, -0.02, 0.6]);
+        assert!(m.flat_hand_mean);
+    }
+    // The values pickle is no wilor_output: the error names the file and what is missing.
+    let e = WilorOutput::load(&fixture("values_p4.pkl"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("values_p4.pkl") && e.contains("neither"), "{e}");
+}

@@ -15,6 +15,8 @@ random numbers or from the repository's own synthetic golden MANO case: no licen
 * mano_like.pkl: the golden synthetic MANO model (kernels-tests/golden/mano_full_flat) in the
   official MANO pickle's layout — chumpy arrays, a scipy CSC `J_regressor`, plain arrays.
 * not_allowed.pkl: a pickle that calls `os.system` (the reader must refuse it by name).
+* wilor_output.pkl / expected_wilor.json: random hands in the layout and types of WiLoR's
+  output as EC-fit's inputs carry it, and the MANO parameters EC-fit derives from them.
 """
 import io, json, os, pickle, struct, sys, types
 
@@ -137,3 +139,34 @@ class Evil(object):
 with open(os.path.join(HERE, "not_allowed.pkl"), "wb") as f:
     pickle.dump({"a": Evil()}, f, protocol=2)
 print("fixtures written to", HERE)
+
+# A wilor_output.pkl of random hands, with the types WiLoR's output carries (protocol 4), and
+# what EC-fit's load_hand_params makes of it (scipy's rotvec; y, z negated for the left hand).
+from scipy.spatial.transform import Rotation
+wilor, wilor_expected = {}, {}
+for side in ("right", "left"):
+    rot = Rotation.from_rotvec(rng.standard_normal(3) * 0.8).as_matrix().astype(np.float32)
+    hand = {
+        "hand_params": rng.standard_normal(45),
+        "hand_params_original": rng.standard_normal(45) * 0.3,
+        "betas": rng.standard_normal(10).astype(np.float32),
+        "pred_cam_t": np.array([0.05, -0.02, 0.6], dtype=np.float32),
+        "rot": rot,
+        "focal_length": np.float64(8906.25),
+        "img_size": np.array([456.0, 256.0]),
+        "kps": rng.standard_normal((21, 3)).astype(np.float32),
+        "orig_pred_cam": rng.standard_normal(3).astype(np.float32),
+        "vertices": rng.standard_normal((778, 3)).astype(np.float32) * 0.05,
+        "box_center": np.array([210.5, 120.25], dtype=np.float32),
+        "box_size": np.float64(96.0),
+    }
+    wilor[side] = hand
+    go = Rotation.from_matrix(rot.astype(np.float64)).as_rotvec()
+    if side == "left":
+        go[1:] *= -1
+    wilor_expected[side] = {"global_orient": go.tolist(),
+                            "hand_pose": hand["hand_params_original"].tolist()}
+with open(os.path.join(HERE, "wilor_output.pkl"), "wb") as f:
+    pickle.dump(wilor, f, protocol=4)
+with open(os.path.join(HERE, "expected_wilor.json"), "w") as f:
+    json.dump(wilor_expected, f)

@@ -28,6 +28,7 @@ pub mod problem;
 pub mod sample;
 pub mod synthetic;
 pub mod twin;
+pub mod wilor_output;
 
 use std::time::Instant;
 
