@@ -219,11 +219,8 @@ fn wilor_output_becomes_the_mano_parameters_ecfit_derives() {
             .iter()
             .map(|x| x.as_f64().unwrap())
             .collect();
-        for k in 0..3 {
-            assert!(
-                (m.global_orient[k] as f64 - go[k]).abs() < 1e-5,
-                "{name} {k}"
-            );
+        for (k, (got, want)) in m.global_orient.iter().zip(&go).enumerate() {
+            assert!((*got as f64 - want).abs() < 1e-5, "{name} {k}");
         }
         let hp: Vec<f32> = want[name]["hand_pose"]
             .as_array()
