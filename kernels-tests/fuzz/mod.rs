@@ -150,6 +150,7 @@ pub fn targets() -> Vec<&'static Target> {
         &readers::MANO_PICKLE,
         &readers::PLY,
         &readers::PICO,
+        &readers::WILOR_OUTPUT,
     ]
 }
 

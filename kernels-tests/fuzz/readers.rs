@@ -1,6 +1,6 @@
 //! Targets: the readers of the files published EC-fit and WiLoR users hold — pickles
 //! (`io::pickle`, and MANO through `hand::mano_pickle`), PLY meshes (`io::ply`), PICO contact
-//! files (`fit::pico`) and EC-fit's sparse–dense map (`hand::dense::parse_dense_to_sparse`).
+//! files (`fit::pico`) and WiLoR's output pickle (`fit::wilor_output`).
 //! Seeds are the committed fixtures, written by Python's pickle, trimesh and by hand.
 
 use super::mutate;
@@ -182,4 +182,45 @@ pub static PICO: Target = Target {
     max_len: 1 << 14,
     alloc_limit: 64 << 20,
     test_iterations: 20000,
+};
+
+fn wilor_seeds() -> Vec<Vec<u8>> {
+    vec![include_bytes!("../pickles/wilor_output.pkl").to_vec()]
+}
+
+fn wilor_run(_: &mut Ctx, input: &[u8]) -> Outcome {
+    let p = match Pickle::parse("fuzz_wilor.pkl", input, &Allow::default()) {
+        Ok(p) => p,
+        Err(e) => return rejected_naming(&e, "fuzz_wilor.pkl"),
+    };
+    match hopgpu::fit::wilor_output::WilorOutput::from_pickle(&p) {
+        Ok(w) => {
+            for side in [hopgpu::hand::Side::Right, hopgpu::hand::Side::Left] {
+                if let Some(h) = w.side(side) {
+                    let m = h.mano_params(side);
+                    if !m
+                        .global_orient
+                        .iter()
+                        .chain(&m.transl)
+                        .all(|x| x.is_finite())
+                    {
+                        return Outcome::Bug("non-finite MANO parameters accepted".into());
+                    }
+                }
+            }
+            Outcome::Accepted
+        }
+        Err(e) => rejected_naming(&e, "fuzz_wilor.pkl"),
+    }
+}
+
+pub static WILOR_OUTPUT: Target = Target {
+    name: "wilor_output",
+    about: "wilor_output.pkl: fit::wilor_output::WilorOutput and its MANO parameters",
+    seeds: wilor_seeds,
+    mutate: mutate::bytes,
+    run: wilor_run,
+    max_len: 1 << 16,
+    alloc_limit: 64 << 20,
+    test_iterations: 3000,
 };

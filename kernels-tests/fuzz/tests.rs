@@ -139,6 +139,11 @@ fn fuzz_pico() {
 }
 
 #[test]
+fn fuzz_wilor_output() {
+    bounded("wilor_output");
+}
+
+#[test]
 fn fuzz_every_target_has_a_test() {
     let src = include_str!("tests.rs");
     for t in targets() {
