@@ -496,7 +496,8 @@ impl Sample {
     }
 }
 
-fn check_rotation(m: &[f32; 9]) -> Result<()> {
+/// A row-major matrix that is a rotation: orthonormal rows (to 1e-3) and determinant +1.
+pub(crate) fn check_rotation(m: &[f32; 9]) -> Result<()> {
     for r in 0..3 {
         for c in 0..3 {
             let d: f32 = (0..3).map(|k| m[r * 3 + k] * m[c * 3 + k]).sum();

@@ -23,7 +23,7 @@
 
 use std::path::Path;
 
-use super::sample::ManoParams;
+use super::sample::{check_rotation, ManoParams};
 use crate::error::{Error, Result};
 use crate::hand::Side;
 use crate::io::pickle::{Allow, Pickle};
@@ -128,21 +128,7 @@ fn hand(p: &Pickle, id: usize, side: &str) -> Result<WilorHand> {
     let rot: [f32; 9] = field("rot", &[3, 3])?
         .try_into()
         .map_err(|_| bad("`rot` is not 3 × 3".into()))?;
-    // A rotation: orthonormal rows, determinant +1.
-    let r: [f64; 9] = rot.map(|x| x as f64);
-    let det = r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
-        + r[2] * (r[3] * r[7] - r[4] * r[6]);
-    let orthonormal = (0..3).all(|i| {
-        (0..3).all(|j| {
-            let d: f64 = (0..3).map(|k| r[i * 3 + k] * r[j * 3 + k]).sum();
-            (d - if i == j { 1.0 } else { 0.0 }).abs() < 1e-3
-        })
-    });
-    if !orthonormal || det < 0.0 {
-        return Err(bad(format!(
-            "`rot` is not a rotation matrix (det {det:.4})"
-        )));
-    }
+    check_rotation(&rot).map_err(|e| bad(format!("`rot`: {e}")))?;
     let f = field("focal_length", &[])?[0];
     let size = field("img_size", &[2])?;
     if !(f > 0.0 && size.iter().all(|&s| s >= 1.0)) {
