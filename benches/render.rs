@@ -107,6 +107,7 @@ fn main() -> hopgpu::Result<()> {
             sigma_ndc2: 1e-4,
             blur_radius_ndc: 9.21e-4,
             faces_per_pixel: 100,
+            ndc_side: None,
         };
         // Copy i is shifted by i mm and turned a little about the camera axis.
         let batch_verts: Vec<f32> = (0..batch)

@@ -104,7 +104,7 @@ fn fits(gpu: &Gpu, n: usize) -> hopgpu::Result<()> {
         initialisations: 4,
         render_size: 48,
         steps_per_submit: 10,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     cfg.stage1.steps = 20;
     cfg.stage2.steps = 20;

@@ -115,7 +115,7 @@ fn sample_round_trips_and_bad_fields_are_named() {
     let bad = FitConfig {
         adam_betas: [1.0, 1.0],
         sigma: f32::NAN,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     let e = bad.validate().unwrap_err().to_string();
     for f in ["adam_betas[0]", "adam_betas[1]", "sigma"] {
@@ -130,7 +130,7 @@ fn small() -> (FitConfig, Problem) {
         initialisations: 4,
         render_size: 20,
         sdf_pitch: 0.006,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     let p = Problem::new(&sample().sample, model(), &cfg).unwrap();
     (cfg, p)
@@ -264,7 +264,7 @@ fn short_fit_aligns_the_object_and_writes_its_outputs() {
         initialisations: 4,
         render_size: 48,
         steps_per_submit: 20,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     cfg.stage1.steps = 120;
     cfg.stage2.steps = 20;
@@ -301,14 +301,18 @@ fn short_fit_aligns_the_object_and_writes_its_outputs() {
     let min = |t: &Vec<f64>| t.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(min(c.last().unwrap()) < 0.5 * min(&c[0]));
     let dir = tmp("outputs");
-    fit::output::write(&dir, &s.sample, &r, &model().closed_faces()).unwrap();
+    let faces = model().closed_faces();
+    let figures = fit::figures::compute(&s.sample, &r, &faces);
+    fit::output::write(&dir, &s.sample, &r, &faces, &figures).unwrap();
     for f in [
         "params.json",
         "curves.json",
         "hand.obj",
         "object.obj",
+        "object_initial.obj",
         "overlay_before.png",
         "overlay_after.png",
+        "comparison.png",
     ] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
@@ -440,7 +444,7 @@ fn fit_is_bit_identical_run_to_run() {
         initialisations: 3,
         render_size: 40,
         steps_per_submit: 10,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     cfg.stage1.steps = 20;
     cfg.stage2.steps = 20;

@@ -281,6 +281,7 @@ fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)
         sigma_ndc2: c.sigma_ndc2,
         blur_radius_ndc: c.blur_radius_ndc,
         faces_per_pixel: c.faces_per_pixel,
+        ndc_side: None,
     };
     s.validate()?;
     let (v, _) = input(store, "vertices")?;

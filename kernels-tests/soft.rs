@@ -51,6 +51,7 @@ fn settings(w: usize, h: usize, k: usize) -> SoftSettings {
         sigma_ndc2: 1e-3,
         blur_radius_ndc: 9.21e-3,
         faces_per_pixel: k,
+        ndc_side: None,
     }
 }
 

@@ -75,6 +75,7 @@ fn tile_lists_hold_every_face_whose_box_touches_the_tile() {
             sigma_ndc2: 1e-4,
             blur_radius_ndc: 9.21e-4,
             faces_per_pixel: 10,
+            ndc_side: None,
         }
         .kernel_params();
         let got = gpu_lists(&s, &v, &f);
@@ -110,6 +111,7 @@ fn tiles_from_the_first_that_does_not_fit_are_marked() {
         sigma_ndc2: 1e-4,
         blur_radius_ndc: 9.21e-4,
         faces_per_pixel: 10,
+        ndc_side: None,
     }
     .kernel_params();
     let full = gpu_lists(&s, &v, &f);
@@ -163,6 +165,7 @@ fn long_tile_lists_filled_concurrently_come_out_in_face_order() {
         sigma_ndc2: 1e-6,
         blur_radius_ndc: 1e-5,
         faces_per_pixel: 10,
+        ndc_side: None,
     }
     .kernel_params();
     let want = cpu::tile_faces(&s, &v, &f, 0.0);

@@ -72,7 +72,7 @@ fn main() -> hopgpu::Result<()> {
     let mut cfg = FitConfig {
         initialisations: 4,
         render_size: 64,
-        ..Default::default()
+        ..FitConfig::hopgpu_tuned()
     };
     (cfg.stage1.steps, cfg.stage2.steps, cfg.stage3.steps) = (100, 50, 25);
     cfg.validate()?;

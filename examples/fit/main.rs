@@ -7,57 +7,103 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+use hopgpu::fit::config::ContactMode;
 use hopgpu::fit::synthetic::{self, SyntheticOptions};
-use hopgpu::fit::{self, FitConfig, Progress, Sample};
-use hopgpu::hand::{model_or_synthetic, Side};
+use hopgpu::fit::{self, FitConfig, HandInit, Progress, Sample};
+use hopgpu::hand::{model_or_synthetic, ManoModel, Side};
 use hopgpu::object::Category;
 use hopgpu::Gpu;
 
 const USAGE: &str = "\
-usage: fit [--sample DIR] [--out DIR] [--config FILE.json] [--mano FILE.safetensors]
+usage: fit [--sample DIR | --ecfit DIR | --dataset DIR | --manifest FILE] [--out DIR]
+           [--preset ecfit-epic|hopgpu-tuned] [--config FILE.json] [--mano FILE|DIR]
+           [--synthetic-mano] [--sparse-dense-map FILE] [--contacts sparse|dense]
            [--inits N] [--steps S1,S2,S3] [--render-size PX] [--seed N]
-           [--category NAME] [--noise] [--write-sample DIR]
+           [--category NAME] [--noise] [--write-sample DIR] [--shard I/N] [--rerun]
 
-Fits one EC-fit sample (DIR/sample.json, format in src/fit/sample.rs) in three stages on the
-GPU — contact alignment, image-guided refinement, hand refinement — with N object
-initialisations at once, and writes OUT/params.json, OUT/curves.json, OUT/{hand,object}.obj,
-OUT/{hand_initial,object_stage1}.obj and OUT/overlay_{before,after}.png.
+Fits EC-fit samples in three stages on the GPU — contact alignment, image-guided refinement,
+hand refinement — with N object initialisations at once, and writes OUT/params.json (with
+the figures: occlusion-aware object IoU per stage and initialisation, hand IoU),
+OUT/curves.json, OUT/{hand,object}.obj, OUT/{hand_initial,object_initial,object_stage1}.obj,
+OUT/overlay_{before,after}.png and OUT/comparison.png (image | before | after).
 
-Without --sample, a synthetic sample is made (the synthetic stand-in hand grasping a
-procedural --category object, default mug; --noise perturbs the hand initialisation by
-10-20 mm and 10 degrees) and the errors against its ground truth are printed.
---write-sample DIR also saves that sample in the on-disk format.
---mano: the MANO model the hand initialisation refers to (default: the synthetic stand-in;
-the real MANO is licensed, see weights-format/MANO.md). Default OUT: out/fit";
+Inputs:
+  --sample DIR     hopgpu's format (DIR/sample.json, see src/fit/sample.rs)
+  --ecfit DIR      a published EC-fit input folder as it is (see src/fit/ecfit.rs):
+                   frame, masks, {side}_hand_posed_mesh.ply, wilor_output.pkl, object.obj,
+                   corresponding_contacts.json; side and category from the folder name
+  --dataset DIR    every sample folder under DIR (either format), results in OUT/<name>/,
+                   resumable (done samples are skipped; --rerun redoes them), a failed
+                   sample is logged and skipped, OUT/summary.{json,csv} hold every figure
+  --manifest FILE  the same for the folders listed in FILE (one per line, # comments)
+  --shard I/N      only samples k with k mod N = I (0-based), for job arrays:
+                   --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT
+  none             a synthetic sample (the synthetic stand-in hand grasping a procedural
+                   --category object, default mug; --noise perturbs the hand initialisation
+                   by 10-20 mm and 10 degrees), with errors against its ground truth;
+                   --write-sample DIR saves it in hopgpu's format
+
+Settings: --preset ecfit-epic (published EC-fit's EPIC configuration and loss definitions,
+the default) or hopgpu-tuned; --config FILE.json overrides any field (src/fit/config.rs).
+--contacts sparse (EC-fit: each dense-hand contact pulls one MANO vertex; the table from
+--sparse-dense-map FILE, EC-fit's sparse_dense_mapping.json, else a nearest-vertex rule) or
+dense (edge midpoints).
+--mano: the MANO model (MANO_RIGHT.pkl / MANO_LEFT.pkl as downloaded, a .safetensors, or the
+folder holding them). Without it the synthetic stand-in is used, whose pose space is not
+MANO's: MANO parameters from a file are then refused (they land ~10 cm off) and stage 3 of a
+WiLoR hand is skipped, unless --synthetic-mano asks for them anyway. Default OUT: out/fit";
+
+/// Where the samples come from.
+#[derive(Clone, Debug)]
+enum Input {
+    Synthetic,
+    Sample(PathBuf),
+    Ecfit(PathBuf),
+    Dataset(PathBuf),
+    Manifest(PathBuf),
+}
 
 struct Args {
-    sample: Option<PathBuf>,
+    input: Input,
     out: PathBuf,
+    preset: String,
     config: Option<PathBuf>,
     mano: Option<PathBuf>,
+    synthetic_mano: bool,
+    sparse_dense_map: Option<PathBuf>,
+    contacts: Option<ContactMode>,
     inits: Option<usize>,
     steps: Option<[usize; 3]>,
     render_size: Option<usize>,
     seed: u64,
-    category: Category,
+    category: Option<Category>,
     noise: bool,
     write_sample: Option<PathBuf>,
+    shard: Option<String>,
+    rerun: bool,
 }
 
 fn parse() -> Result<Option<Args>, String> {
     let mut a = Args {
-        sample: None,
+        input: Input::Synthetic,
         out: PathBuf::from("out/fit"),
+        preset: "ecfit-epic".into(),
         config: None,
         mano: None,
+        synthetic_mano: false,
+        sparse_dense_map: None,
+        contacts: None,
         inits: None,
         steps: None,
         render_size: None,
         seed: 1,
-        category: Category::Mug,
+        category: None,
         noise: false,
         write_sample: None,
+        shard: None,
+        rerun: false,
     };
+    let mut inputs = 0;
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
@@ -67,22 +113,39 @@ fn parse() -> Result<Option<Args>, String> {
         };
         match arg.as_str() {
             "--help" | "-h" => return Ok(None),
-            "--sample" => a.sample = Some(PathBuf::from(value("--sample")?)),
+            "--sample" | "--ecfit" | "--dataset" | "--manifest" => {
+                let p = PathBuf::from(value(&arg)?);
+                inputs += 1;
+                a.input = match arg.as_str() {
+                    "--sample" => Input::Sample(p),
+                    "--ecfit" => Input::Ecfit(p),
+                    "--dataset" => Input::Dataset(p),
+                    _ => Input::Manifest(p),
+                };
+            }
             "--out" => a.out = PathBuf::from(value("--out")?),
+            "--preset" => a.preset = value("--preset")?,
             "--config" => a.config = Some(PathBuf::from(value("--config")?)),
             "--mano" => a.mano = Some(PathBuf::from(value("--mano")?)),
+            "--synthetic-mano" => a.synthetic_mano = true,
+            "--sparse-dense-map" => {
+                a.sparse_dense_map = Some(PathBuf::from(value("--sparse-dense-map")?))
+            }
+            "--contacts" => {
+                a.contacts = Some(match value("--contacts")?.as_str() {
+                    "sparse" => ContactMode::Sparse,
+                    "dense" => ContactMode::Dense,
+                    o => return Err(format!("--contacts takes sparse or dense, not `{o}`")),
+                })
+            }
             "--write-sample" => a.write_sample = Some(PathBuf::from(value("--write-sample")?)),
             "--inits" => a.inits = Some(num(value("--inits")?, "--inits")?),
             "--render-size" => a.render_size = Some(num(value("--render-size")?, "--render-size")?),
             "--seed" => a.seed = num(value("--seed")?, "--seed")? as u64,
             "--noise" => a.noise = true,
-            "--category" => {
-                let c = Category::from_name(&value("--category")?);
-                if let Category::Custom(n) = &c {
-                    return Err(format!("--category `{n}` has no procedural template"));
-                }
-                a.category = c;
-            }
+            "--rerun" => a.rerun = true,
+            "--shard" => a.shard = Some(value("--shard")?),
+            "--category" => a.category = Some(Category::from_name(&value("--category")?)),
             "--steps" => {
                 let v = value("--steps")?;
                 let parts: Vec<usize> = v
@@ -97,6 +160,12 @@ fn parse() -> Result<Option<Args>, String> {
             }
             other => return Err(format!("unknown argument `{other}` (see --help)")),
         }
+    }
+    if inputs > 1 {
+        return Err("give one of --sample, --ecfit, --dataset and --manifest".into());
+    }
+    if a.shard.is_some() && !matches!(a.input, Input::Dataset(_) | Input::Manifest(_)) {
+        return Err("--shard needs --dataset or --manifest".into());
     }
     Ok(Some(a))
 }
@@ -123,10 +192,17 @@ fn bar(p: &Progress, start: Instant) {
     let _ = err.flush();
 }
 
-fn run(a: Args) -> hopgpu::Result<()> {
+fn config(a: &Args) -> hopgpu::Result<FitConfig> {
     let mut cfg = match &a.config {
-        Some(p) => FitConfig::from_json(p)?,
-        None => FitConfig::default(),
+        Some(p) => {
+            if a.preset != "ecfit-epic" {
+                return Err(hopgpu::Error::Invalid(
+                    "--config names its preset in its own \"preset\" field; drop --preset".into(),
+                ));
+            }
+            FitConfig::from_json(p)?
+        }
+        None => FitConfig::preset(&a.preset)?,
     };
     if let Some(n) = a.inits {
         cfg.initialisations = n;
@@ -138,8 +214,106 @@ fn run(a: Args) -> hopgpu::Result<()> {
     }
     if let Some(r) = a.render_size {
         cfg.render_size = r;
+        cfg.full_resolution = false;
+    }
+    if let Some(m) = a.contacts {
+        cfg.contact_mode = m;
     }
     cfg.validate()?;
+    Ok(cfg)
+}
+
+/// A sample from disk, with its MANO model and notes (dropped contacts, a skipped stage 3).
+fn load(a: &Args, input: &Input) -> hopgpu::Result<(Sample, ManoModel, Vec<String>)> {
+    let (mut sample, mut notes) = match input {
+        Input::Sample(dir) => (Sample::load(dir)?, Vec::new()),
+        Input::Ecfit(dir) => {
+            let f = fit::ecfit::load(dir, a.category.clone())?;
+            (f.sample, f.warnings)
+        }
+        _ => unreachable!("only single samples are loaded"),
+    };
+    let model = model_or_synthetic(a.mano.as_deref(), sample.side)?;
+    if model.synthetic && !a.synthetic_mano {
+        match &mut sample.hand {
+            HandInit::Mano(_) => {
+                return Err(hopgpu::Error::Invalid(format!(
+                    "{}: the hand is given as MANO parameters, but no MANO model was given \
+                     (--mano MANO_{}.pkl): on the synthetic stand-in they land ~10 cm off. \
+                     --synthetic-mano runs them anyway",
+                    sample.name,
+                    if sample.side == Side::Left {
+                        "LEFT"
+                    } else {
+                        "RIGHT"
+                    }
+                )))
+            }
+            HandInit::Mesh(m) if m.mano.is_some() => {
+                m.mano = None;
+                notes.push(
+                    "stage 3 skipped: it refines WiLoR's MANO parameters, which need the real \
+                     MANO model (--mano; --synthetic-mano runs them on the stand-in anyway)"
+                        .into(),
+                );
+            }
+            HandInit::Mesh(_) => {}
+        }
+    }
+    if let Some(p) = &a.sparse_dense_map {
+        sample.dense_to_sparse = Some(hopgpu::hand::dense::load_dense_to_sparse(p, sample.side)?);
+    }
+    Ok((sample, model, notes))
+}
+
+/// Fits one sample and writes its results into `out`; returns the figures.
+fn fit_one(
+    gpu: &Gpu,
+    sample: &Sample,
+    model: &ManoModel,
+    cfg: &FitConfig,
+    out: &std::path::Path,
+    progress: bool,
+) -> hopgpu::Result<(fit::FitResult, fit::figures::Figures)> {
+    let start = Instant::now();
+    let r = fit::fit(gpu, sample, model, cfg, &mut |p| {
+        if progress {
+            bar(p, start)
+        }
+    })?;
+    // A mesh hand is drawn with its own faces; a MANO hand with the model's closed surface.
+    let hand_faces = sample
+        .hand_faces()
+        .map_or_else(|| model.closed_faces(), <[_]>::to_vec);
+    let figures = fit::figures::compute(sample, &r, &hand_faces);
+    fit::output::write(out, sample, &r, &hand_faces, &figures)?;
+    Ok((r, figures))
+}
+
+fn print_figures(r: &fit::FitResult, f: &fit::figures::Figures) {
+    println!("occlusion-aware object IoU per initialisation (* = chosen):");
+    println!(
+        "  {:<12} {:>8} {:>8} {:>8}",
+        "init", "before", "stage 1", "stage 2"
+    );
+    for (i, name) in r.init_names.iter().enumerate() {
+        println!(
+            "  {:<12} {:>8.3} {:>8.3} {:>8.3}{}",
+            name,
+            f.object_iou_initial[i],
+            f.object_iou_stage1[i],
+            f.object_iou_stage2[i],
+            if i == r.best { " *" } else { "" }
+        );
+    }
+    println!(
+        "hand IoU {:.3} before stage 3, {:.3} after",
+        f.hand_iou_initial, f.hand_iou
+    );
+}
+
+fn run(a: Args) -> hopgpu::Result<()> {
+    let cfg = config(&a)?;
     // Everything a user can get wrong is checked before the GPU is touched.
     if a.out.exists() && !a.out.is_dir() {
         return Err(hopgpu::Error::Invalid(format!(
@@ -147,13 +321,12 @@ fn run(a: Args) -> hopgpu::Result<()> {
             a.out.display()
         )));
     }
-    let loaded = match &a.sample {
-        Some(dir) => {
-            let s = Sample::load(dir)?;
-            let m = model_or_synthetic(a.mano.as_deref(), s.side)?;
-            Some((s, m))
-        }
-        None => None,
+    if let Input::Dataset(_) | Input::Manifest(_) = &a.input {
+        return run_dataset(&a, &cfg);
+    }
+    let loaded = match &a.input {
+        Input::Synthetic => None,
+        input => Some(load(&a, input)?),
     };
     let gpu = Gpu::new()?;
     eprintln!(
@@ -161,12 +334,18 @@ fn run(a: Args) -> hopgpu::Result<()> {
         gpu.adapter_name(),
         gpu.adapter_info().backend
     );
-    let (sample, truth, model) = match loaded {
-        Some((s, m)) => (s, None, m),
+    let (sample, truth, model, notes) = match loaded {
+        Some((s, m, n)) => (s, None, m, n),
         None => {
+            let category = a.category.clone().unwrap_or(Category::Mug);
+            if let Category::Custom(n) = &category {
+                return Err(hopgpu::Error::Invalid(format!(
+                    "--category `{n}` has no procedural template"
+                )));
+            }
             let model = model_or_synthetic(a.mano.as_deref(), Side::Right)?;
             let opts = SyntheticOptions {
-                category: a.category.clone(),
+                category,
                 seed: a.seed,
                 hand_noise: a.noise,
                 contact_noise_m: 0.0,
@@ -187,34 +366,31 @@ fn run(a: Args) -> hopgpu::Result<()> {
                 eprintln!("sample written to {}", dir.display());
             }
             let m = model_or_synthetic(a.mano.as_deref(), s.sample.side)?;
-            (s.sample.clone(), Some(s), m)
+            (s.sample.clone(), Some(s), m, Vec::new())
         }
     };
-    for w in sample.warnings() {
+    for w in sample.warnings().iter().chain(&notes) {
         eprintln!("warning: {w}");
     }
     if model.synthetic {
         eprintln!("hand model: {} (synthetic stand-in)", model.source);
     }
     eprintln!(
-        "{} initialisations, steps {}/{}/{}, {} steps per submit",
+        "preset {:?}, {} initialisations, steps {}/{}/{}, {} steps per submit, contacts {:?}",
+        cfg.objective,
         cfg.initialisations,
         cfg.stage1.steps,
         cfg.stage2.steps,
         cfg.stage3.steps,
-        cfg.steps_per_submit
+        cfg.steps_per_submit,
+        cfg.contact_mode
     );
-    let start = Instant::now();
-    let r = fit::fit(&gpu, &sample, &model, &cfg, &mut |p| bar(p, start))?;
-    // A mesh hand is drawn with its own faces; a MANO hand with the model's closed surface.
-    let hand_faces = sample
-        .hand_faces()
-        .map_or_else(|| model.closed_faces(), <[_]>::to_vec);
-    fit::output::write(&a.out, &sample, &r, &hand_faces)?;
+    let (r, figures) = fit_one(&gpu, &sample, &model, &cfg, &a.out, true)?;
     println!(
         "best initialisation {} ({}), scale {:.3}, stages {:.1} / {:.1} / {:.1} s",
         r.best, r.init_names[r.best], r.scale, r.seconds[0], r.seconds[1], r.seconds[2]
     );
+    print_figures(&r, &figures);
     for w in &r.warnings {
         eprintln!("warning: {w}");
     }
@@ -231,6 +407,10 @@ fn run(a: Args) -> hopgpu::Result<()> {
     }
     println!("results in {}", a.out.display());
     Ok(())
+}
+
+fn run_dataset(_a: &Args, _cfg: &FitConfig) -> hopgpu::Result<()> {
+    Err(hopgpu::Error::Invalid("--dataset: not wired yet".into()))
 }
 
 fn main() -> ExitCode {

@@ -101,6 +101,7 @@ fn small_sample() -> Sample {
             },
         ],
         pose_priors: vec![[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]],
+        dense_to_sparse: None,
     }
 }
 

@@ -1,11 +1,51 @@
-//! EC-fit settings. Steps follow published EC-fit's EPIC schedule (250 / 500 / 500 Adam steps).
-//! Its EPIC configuration file (learning rates, loss weights) is not reachable from this
-//! repository; the values below are ours, chosen on the synthetic benchmark, and every one can
-//! be changed (JSON with the same field names, see [`FitConfig::from_json`]).
+//! EC-fit settings, in two presets:
+//!
+//! * [`FitConfig::ecfit_epic`] (`ecfit-epic`, the default): published EC-fit's EPIC
+//!   configuration (`epic_config` in its `src/config_packs.py`) with its loss definitions
+//!   ([`Objective::EcFit`]): 250 / 500 / 500 Adam steps; stage 1 lr 0.04 (rotation) / 0.02
+//!   (translation), contact MSE; stage 2 lr 0.01 / 0.005 / 0.005 (linear scale), 8 × contact
+//!   MSE + 0.03 × (1 − IoU + 0.03 × centroid distance / H) + 1.0 × (s − 1)² + 0.01 × SDF
+//!   collision; stage 3 lr 0.01 for pose and translation, global orientation fixed, 80 ×
+//!   contact MSE + 1.0 × collision (× 10 for pan, plate, saucepan, bowl) + 0.5 × MSE(θ, θ₀) +
+//!   0.03 × hand (1 − IoU); σ = γ = 1e-4, 100 faces per pixel, rendered at the masks' full
+//!   resolution; contacts on MANO vertices (`sparse`).
+//! * [`FitConfig::hopgpu_tuned`] (`hopgpu-tuned`): hopgpu's own terms ([`Objective::Hopgpu`],
+//!   see `fit`'s module docs) and values chosen on the synthetic benchmark, rendered in a
+//!   128-pixel window, contacts on edge midpoints (`dense`).
+//!
+//! Every value can be changed: JSON with the same field names over a preset, see
+//! [`FitConfig::from_json`].
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, FieldCheck, Result};
+
+/// Which definitions of the loss terms the stages use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// Published EC-fit's (see the module docs): contact MSE, IoU with the union clamped at 1
+    /// and the centroid distance over the frame height, (s − 1)² on a linear scale, the SDF
+    /// collision (Σρ)², MSE(θ, θ₀); every stage starts its rotation afresh from EC-fit's 6D
+    /// start about the hand's centroid.
+    EcFit,
+    /// hopgpu's own (see `fit`'s module docs): mean contact distance, soft IoU, centroid in
+    /// render pixels, (log s)², mean penetration depth, ‖θ − θ₀‖₂; parameters carried over
+    /// from stage to stage.
+    Hopgpu,
+}
+
+/// Which MANO vertex a contact on the 3106-vertex dense hand pulls.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactMode {
+    /// One MANO vertex per dense vertex, as published EC-fit fits them: the user's
+    /// `sparse_dense_mapping.json` when given (`Sample::dense_to_sparse`), else the
+    /// nearest-vertex rule of [`crate::hand::dense::DenseHand::dense_to_sparse`].
+    Sparse,
+    /// The dense vertex itself: an edge midpoint, half of each endpoint.
+    Dense,
+}
 
 /// One stage's optimiser schedule.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -17,8 +57,11 @@ pub struct StageSchedule {
     pub lr_rotation: f32,
     /// Of translations (metres).
     pub lr_translation: f32,
-    /// Of the object's log-scale (stage 2 only).
+    /// Of the object's scale (stage 2 only; log-scale under [`Objective::Hopgpu`]).
     pub lr_scale: f32,
+    /// Of the hand's global orientation (stage 3 only; 0 keeps it fixed, as EC-fit does).
+    #[serde(default)]
+    pub lr_orientation: f32,
 }
 
 /// Loss weights (each term's definition is in `fit::mod`'s docs).
@@ -45,6 +88,13 @@ pub struct LossWeights {
     pub hand_regulariser: f32,
     /// L_con in stage 3.
     pub hand_contact: f32,
+    /// L_con in stage 1 (EC-fit: 1, the plain MSE).
+    #[serde(default = "one")]
+    pub stage1_contact: f32,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 /// Most optimiser steps a stage may be given (the published schedule uses 500).
@@ -54,6 +104,14 @@ pub const MAX_STAGE_STEPS: usize = 100_000;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FitConfig {
+    /// Definitions of the loss terms.
+    pub objective: Objective,
+    /// Which MANO vertex a dense-hand contact pulls.
+    pub contact_mode: ContactMode,
+    /// Render at the masks' own resolution (one render pixel per mask pixel) in a window that
+    /// holds every pixel the mask loss can see, so that the loss equals the full frame's; off,
+    /// the window's longer side is `render_size` pixels.
+    pub full_resolution: bool,
     /// Schedule of stage 1 (contact alignment).
     pub stage1: StageSchedule,
     /// Schedule of stage 2 (image-guided refinement).
@@ -87,25 +145,107 @@ pub struct FitConfig {
 }
 
 impl Default for FitConfig {
+    /// [`FitConfig::ecfit_epic`].
     fn default() -> Self {
+        FitConfig::ecfit_epic()
+    }
+}
+
+impl FitConfig {
+    /// Published EC-fit's EPIC configuration and loss definitions (module docs).
+    pub fn ecfit_epic() -> FitConfig {
         FitConfig {
+            objective: Objective::EcFit,
+            contact_mode: ContactMode::Sparse,
+            full_resolution: true,
+            stage1: StageSchedule {
+                steps: 250,
+                lr_rotation: 0.04,
+                lr_translation: 0.02,
+                lr_scale: 0.0,
+                lr_orientation: 0.0,
+            },
+            stage2: StageSchedule {
+                steps: 500,
+                lr_rotation: 0.01,
+                lr_translation: 0.005,
+                lr_scale: 0.005,
+                lr_orientation: 0.0,
+            },
+            stage3: StageSchedule {
+                steps: 500,
+                lr_rotation: 0.01,
+                lr_translation: 0.01,
+                lr_scale: 0.0,
+                lr_orientation: 0.0,
+            },
+            weights: LossWeights {
+                stage1_contact: 1.0,
+                contact: 8.0,
+                object_mask: 0.03,
+                // EC-fit: 0.03 × (1 − IoU + 0.03 × distance / H).
+                object_centroid: 0.03 * 0.03,
+                object_penetration: 0.01,
+                scale: 1.0,
+                hand_mask: 0.03,
+                hand_centroid: 0.0,
+                hand_penetration: 1.0,
+                hand_regulariser: 0.5,
+                hand_contact: 80.0,
+            },
+            initialisations: 8,
+            seed: 0,
+            render_size: 128,
+            window_margin: 0.15,
+            sigma: 1e-4,
+            faces_per_pixel: 100,
+            steps_per_submit: 25,
+            sdf_pitch: 0.005,
+            adam_betas: [0.9, 0.999],
+            adam_eps: 1e-8,
+        }
+    }
+
+    /// A preset by name: `ecfit-epic` (the default) or `hopgpu-tuned`.
+    pub fn preset(name: &str) -> Result<FitConfig> {
+        match name {
+            "ecfit-epic" => Ok(FitConfig::ecfit_epic()),
+            "hopgpu-tuned" => Ok(FitConfig::hopgpu_tuned()),
+            other => Err(Error::Invalid(format!(
+                "unknown EC-fit preset `{other}`: the presets are ecfit-epic (published EC-fit, \
+                 the default) and hopgpu-tuned"
+            ))),
+        }
+    }
+}
+
+impl FitConfig {
+    /// hopgpu's own terms and values, tuned on the synthetic benchmark (module docs).
+    pub fn hopgpu_tuned() -> FitConfig {
+        FitConfig {
+            objective: Objective::Hopgpu,
+            contact_mode: ContactMode::Dense,
+            full_resolution: false,
             stage1: StageSchedule {
                 steps: 250,
                 lr_rotation: 0.05,
                 lr_translation: 0.01,
                 lr_scale: 0.0,
+                lr_orientation: 0.0,
             },
             stage2: StageSchedule {
                 steps: 500,
                 lr_rotation: 0.01,
                 lr_translation: 0.002,
                 lr_scale: 0.005,
+                lr_orientation: 0.0,
             },
             stage3: StageSchedule {
                 steps: 500,
                 lr_rotation: 0.01,
                 lr_translation: 0.001,
                 lr_scale: 0.0,
+                lr_orientation: 0.01,
             },
             weights: LossWeights {
                 contact: 10.0,
@@ -118,6 +258,7 @@ impl Default for FitConfig {
                 hand_penetration: 10.0,
                 hand_regulariser: 0.3,
                 hand_contact: 10.0,
+                stage1_contact: 10.0,
             },
             initialisations: 8,
             seed: 0,
@@ -134,11 +275,31 @@ impl Default for FitConfig {
 }
 
 impl FitConfig {
-    /// Reads a JSON object with any subset of the fields (the rest keep their defaults).
+    /// Reads a JSON object with any subset of the fields; the rest keep the values of the
+    /// preset named by its `"preset"` field (default `ecfit-epic`). A `weights` or stage
+    /// object, when given, must be whole.
     pub fn from_json(path: &std::path::Path) -> Result<FitConfig> {
         let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
-        let c: FitConfig = serde_json::from_str(&text)
-            .map_err(|e| Error::format(path.display().to_string(), format!("fit config: {e}")))?;
+        let bad = |m: String| Error::format(path.display().to_string(), format!("fit config: {m}"));
+        let mut v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let obj = v
+            .as_object_mut()
+            .ok_or_else(|| bad("not a JSON object".into()))?;
+        let base = match obj.remove("preset") {
+            None => FitConfig::ecfit_epic(),
+            Some(serde_json::Value::String(n)) => {
+                FitConfig::preset(&n).map_err(|e| bad(e.to_string()))?
+            }
+            Some(other) => return Err(bad(format!("`preset` must be a name, not {other}"))),
+        };
+        let mut merged = serde_json::to_value(&base).map_err(|e| bad(e.to_string()))?;
+        if let (Some(m), serde_json::Value::Object(o)) = (merged.as_object_mut(), v) {
+            for (k, x) in o {
+                m.insert(k, x);
+            }
+        }
+        let c: FitConfig = serde_json::from_value(merged).map_err(|e| bad(e.to_string()))?;
         c.validate()
             .map_err(|e| Error::format(path.display().to_string(), e.to_string()))?;
         Ok(c)
@@ -170,6 +331,7 @@ impl FitConfig {
                 ("lr_rotation", s.lr_rotation),
                 ("lr_translation", s.lr_translation),
                 ("lr_scale", s.lr_scale),
+                ("lr_orientation", s.lr_orientation),
             ] {
                 c.real(&format!("{n}.{f}"), v as f64, 0.0, 10.0);
             }
@@ -186,6 +348,7 @@ impl FitConfig {
             ("hand_penetration", w.hand_penetration),
             ("hand_regulariser", w.hand_regulariser),
             ("hand_contact", w.hand_contact),
+            ("stage1_contact", w.stage1_contact),
         ] {
             c.real(&format!("weights.{n}"), v as f64, 0.0, 1e6);
         }

@@ -283,7 +283,7 @@ impl HandStage {
 
     /// Fresh Adam state and the stage's learning rates.
     pub fn reset(&self, gpu: &Gpu, s: &StageSchedule) -> Result<()> {
-        gpu.write(&self.lr[0], &[s.lr_rotation; 3])?;
+        gpu.write(&self.lr[0], &[s.lr_orientation; 3])?;
         gpu.write(&self.lr[1], &[s.lr_rotation; 45])?;
         gpu.write(&self.lr[2], &[s.lr_translation; 3])?;
         for (m, n) in self.moments.iter().zip([6, 90, 6]) {

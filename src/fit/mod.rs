@@ -19,6 +19,8 @@
 //! [`problem::Window`]); `twin` is the f64 CPU twin of the whole loss and its gradient.
 
 pub mod config;
+pub mod ecfit;
+pub mod figures;
 pub mod hand_stage;
 pub mod object_stage;
 pub mod output;
@@ -71,6 +73,8 @@ pub struct Curve {
 /// What EC-fit returns.
 #[derive(Clone, Debug)]
 pub struct FitResult {
+    /// Object parameters [B × 10] before stage 1 (the initialisations), about `origin`.
+    pub initial_params: Vec<f32>,
     /// Object parameters [B × 10] after stage 1, about `origin` (see
     /// [`FitResult::posed_template`]).
     pub stage1_params: Vec<f32>,
@@ -275,8 +279,19 @@ pub fn fit(
     let best_params = pick(&stage2_params);
     let object_final = posed(&best_params, &problem.object_vertices);
     let object_contacts = posed(&best_params, &problem.object_contacts);
-    let (hand_final, hand_params, stage3_skipped, c3) = match &sample.hand {
-        HandInit::Mano(init) if cfg.stage3.steps > 0 => {
+    let stage3_init = match &sample.hand {
+        HandInit::Mano(init) => Ok(init),
+        HandInit::Mesh(HandMesh {
+            mano: Some(init), ..
+        }) => Ok(init),
+        HandInit::Mesh(_) => Err(
+            "the hand was given as a mesh without MANO parameters; stage 3 optimises MANO \
+             parameters"
+                .to_string(),
+        ),
+    };
+    let (hand_final, hand_params, stage3_skipped, c3) = match stage3_init {
+        Ok(init) if cfg.stage3.steps > 0 => {
             let layer = ManoLayer::new(gpu, model)?;
             let hs = hand_stage::HandStage::new(
                 gpu,
@@ -291,16 +306,16 @@ pub fn fit(
             let verts = problem::initial_hand(model, &HandInit::Mano(params.clone()));
             (verts, Some(params), None, c3)
         }
-        HandInit::Mano(_) => (
+        Ok(_) => (
             problem.hand_vertices.clone(),
             None,
             Some("stage3.steps is 0".to_string()),
             Curve::default(),
         ),
-        HandInit::Mesh(_) => (
+        Err(why) => (
             problem.hand_vertices.clone(),
             None,
-            Some("the hand was given as a mesh; stage 3 optimises MANO parameters".to_string()),
+            Some(why),
             Curve::default(),
         ),
     };
@@ -326,6 +341,7 @@ pub fn fit(
         best_params[6 + i] - scale * (0..3).map(|k| r[i * 3 + k] * c[k]).sum::<f32>()
     });
     Ok(FitResult {
+        initial_params: problem.init_params.clone(),
         object_initial: posed(&pick(&problem.init_params), &problem.object_vertices),
         object_stage1: posed(&pick(&stage1_params), &problem.object_vertices),
         stage1_params,

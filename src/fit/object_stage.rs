@@ -198,10 +198,14 @@ impl ObjectStage {
         rigid::rigid_forward(plan, b, params, x.contacts_object, oc)?;
         let g_oc = plan.temp("∂L/∂object_contacts", &[b, nc, 3])?;
         let g_hc = plan.temp("∂L/∂hand_contacts (unused)", &[b, nc, 3])?;
+        let w_contact = match terms {
+            ObjectTerms::Contact => wt.stage1_contact,
+            ObjectTerms::Full => wt.contact,
+        };
         contact::contact_loss(
             plan,
             b,
-            wt.contact,
+            w_contact,
             x.contacts_hand,
             oc,
             g_oc,
@@ -351,11 +355,14 @@ impl ObjectStage {
 /// The weighted total of a loss row (stage 1 counts the contact term only).
 pub fn total(row: &[f32], cfg: &FitConfig, terms: ObjectTerms) -> f64 {
     let w = &cfg.weights;
-    let con = (w.contact * row[0]) as f64;
     match terms {
-        ObjectTerms::Contact => con,
+        ObjectTerms::Contact => (w.stage1_contact * row[0]) as f64,
         ObjectTerms::Full => {
-            con + (w.object_mask * row[1] + w.object_centroid * row[2] + row[3] + row[4]) as f64
+            (w.contact * row[0]
+                + w.object_mask * row[1]
+                + w.object_centroid * row[2]
+                + row[3]
+                + row[4]) as f64
         }
     }
 }

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use super::figures::Figures;
 use super::{FitResult, Sample};
 use crate::error::{Error, Result};
 use crate::io::obj::write_obj;
@@ -14,15 +15,28 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
     std::fs::write(path, text).map_err(|e| Error::io(path, e))
 }
 
-/// Writes `params.json`, `curves.json`, `hand.obj`, `object.obj`, `hand_initial.obj`,
-/// `object_stage1.obj`, `overlay_before.png` and `overlay_after.png` into `dir`.
-pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]) -> Result<()> {
+/// Writes `params.json` (with `figures`), `curves.json`, `hand.obj`, `object.obj`,
+/// `hand_initial.obj`, `object_initial.obj`, `object_stage1.obj`, `overlay_before.png`,
+/// `overlay_after.png` and `comparison.png` (image | before | after) into `dir`.
+pub fn write(
+    dir: &Path,
+    sample: &Sample,
+    r: &FitResult,
+    hand_faces: &[[u32; 3]],
+    figures: &Figures,
+) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let of = &sample.object.mesh.faces;
     write_obj(
         dir.join("object.obj"),
         "EC-fit object (camera frame, metres)",
         &r.object_final,
+        of,
+    )?;
+    write_obj(
+        dir.join("object_initial.obj"),
+        "EC-fit object before stage 1 (the chosen initialisation)",
+        &r.object_initial,
         of,
     )?;
     write_obj(
@@ -58,6 +72,7 @@ pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]
         "warnings": r.warnings,
         "seconds_per_stage": r.seconds,
         "initialisations": r.init_names,
+        "figures": figures,
     });
     write_json(&dir.join("params.json"), &params)?;
     let curves = serde_json::json!({
@@ -78,6 +93,7 @@ pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]
         cx: sample.camera.cx,
         cy: sample.camera.cy,
     };
+    let mut panels = vec![base.clone()];
     for (name, hand, object) in [
         ("overlay_before.png", &r.hand_initial, &r.object_initial),
         ("overlay_after.png", &r.hand_final, &r.object_final),
@@ -97,6 +113,11 @@ pub fn write(dir: &Path, sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]
         ];
         draw_meshes(&mut img, &k, &meshes, 0.7)?;
         save_png(&img, dir.join(name))?;
+        panels.push(img);
     }
-    Ok(())
+    let mut strip = image::RgbImage::new(3 * w, h);
+    for (i, p) in panels.iter().enumerate() {
+        image::imageops::replace(&mut strip, p, i as i64 * w as i64, 0);
+    }
+    save_png(&strip, dir.join("comparison.png"))
 }

@@ -1,7 +1,7 @@
 //! Host-side preparation of a sample for the GPU stages: the render window and its camera,
 //! the masks resampled into it, contact geometry, and the object initialisations.
 
-use super::config::FitConfig;
+use super::config::{ContactMode, FitConfig};
 use super::sample::{HandInit, Mask, Sample};
 use crate::error::{Error, Result};
 use crate::hand::dense::DenseHand;
@@ -68,6 +68,69 @@ impl Window {
             width: ((w * s).round() as usize).max(1),
             height: ((h * s).round() as usize).max(1),
         })
+    }
+
+    /// One render pixel per mask pixel, on whole mask pixels: the box of every mask pixel
+    /// above 0 and of `boxes` (mask pixels, [x0, y0, x1, y1]), grown by `margin` of its size
+    /// and `pad` pixels on each side, inside the `width` × `height` image. The mask loss over
+    /// this window equals the whole image's as long as the silhouettes stay inside it.
+    pub fn full_resolution(
+        masks: &[&Mask],
+        boxes: &[[f32; 4]],
+        margin: f32,
+        pad: f32,
+    ) -> Result<Window> {
+        let (mw, mh) = (masks[0].width, masks[0].height);
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for m in masks {
+            for (i, &v) in m.data.iter().enumerate() {
+                if v > 0.0 {
+                    let (x, y) = ((i % mw) as f32, (i / mw) as f32);
+                    lo = [lo[0].min(x), lo[1].min(y)];
+                    hi = [hi[0].max(x + 1.0), hi[1].max(y + 1.0)];
+                }
+            }
+        }
+        for b in boxes.iter().filter(|b| b.iter().all(|v| v.is_finite())) {
+            lo = [lo[0].min(b[0]), lo[1].min(b[1])];
+            hi = [hi[0].max(b[2]), hi[1].max(b[3])];
+        }
+        if !lo[0].is_finite() {
+            return Err(Error::Invalid(
+                "the hand and object masks are both empty".into(),
+            ));
+        }
+        let (bw, bh) = (hi[0] - lo[0], hi[1] - lo[1]);
+        let x0 = (lo[0] - margin * bw - pad)
+            .floor()
+            .clamp(0.0, mw as f32 - 1.0);
+        let y0 = (lo[1] - margin * bh - pad)
+            .floor()
+            .clamp(0.0, mh as f32 - 1.0);
+        let x1 = (hi[0] + margin * bw + pad)
+            .ceil()
+            .clamp(x0 + 1.0, mw as f32);
+        let y1 = (hi[1] + margin * bh + pad)
+            .ceil()
+            .clamp(y0 + 1.0, mh as f32);
+        Ok(Window {
+            x0,
+            y0,
+            w: x1 - x0,
+            h: y1 - y0,
+            width: (x1 - x0) as usize,
+            height: (y1 - y0) as usize,
+        })
+    }
+
+    /// Whether a box of mask pixels [x0, y0, x1, y1] lies inside the window, or reaches past
+    /// it only where the image ends (where the whole-image loss cannot see it either).
+    pub fn holds(&self, b: [f32; 4], image_w: usize, image_h: usize) -> bool {
+        let left = b[0] >= self.x0 || self.x0 <= 0.0;
+        let top = b[1] >= self.y0 || self.y0 <= 0.0;
+        let right = b[2] <= self.x0 + self.w || self.x0 + self.w >= image_w as f32;
+        let bottom = b[3] <= self.y0 + self.h || self.y0 + self.h >= image_h as f32;
+        left && top && right && bottom
     }
 
     /// Render pixels per mask pixel.
@@ -161,16 +224,48 @@ pub fn initial_hand(model: &ManoModel, hand: &HandInit) -> Vec<f32> {
     }
 }
 
-/// The sparse map from the 778 MANO vertices to the contacts' dense-hand vertices.
-pub fn contact_map(dense: &DenseHand, sample: &Sample) -> Result<Csr> {
+/// The box [x0, y0, x1, y1] (pixels of `cam`'s image) of the points [N × 3] in front of the
+/// camera; an empty box (infinite bounds) when none is.
+pub fn project_box(cam: &super::sample::Camera, points: &[f32]) -> [f32; 4] {
+    let mut b = [
+        f32::INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NEG_INFINITY,
+    ];
+    for p in points.chunks_exact(3) {
+        if p[2] <= 0.0 {
+            continue;
+        }
+        let (u, v) = (cam.fx * p[0] / p[2] + cam.cx, cam.fy * p[1] / p[2] + cam.cy);
+        b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
+    }
+    b
+}
+
+/// The sparse map from the 778 MANO vertices to the contacts' hand points [C × 778]: in
+/// `Dense` mode the dense vertex itself (an edge midpoint is half of each endpoint), in
+/// `Sparse` mode the one MANO vertex the sample's table (or the nearest-vertex rule) names.
+pub fn contact_map(dense: &DenseHand, sample: &Sample, mode: ContactMode) -> Result<Csr> {
     let nv = crate::hand::model::NUM_VERTS as u32;
+    let table = sample
+        .dense_to_sparse
+        .as_deref()
+        .unwrap_or(&dense.dense_to_sparse);
+    if table.len() != crate::hand::dense::NUM_DENSE_VERTS {
+        return Err(Error::Invalid(format!(
+            "the dense-to-sparse table has {} entries, expected {}",
+            table.len(),
+            crate::hand::dense::NUM_DENSE_VERTS
+        )));
+    }
     let rows: Vec<Vec<(u32, f32)>> = sample
         .contacts
         .iter()
-        .map(|c| {
-            if c.hand_vertex < nv {
-                vec![(c.hand_vertex, 1.0)]
-            } else {
+        .map(|c| match mode {
+            _ if c.hand_vertex < nv => vec![(c.hand_vertex, 1.0)],
+            ContactMode::Sparse => vec![(table[c.hand_vertex as usize], 1.0)],
+            ContactMode::Dense => {
                 let e = dense.edges[(c.hand_vertex - nv) as usize];
                 vec![(e[0], 0.5), (e[1], 0.5)]
             }
@@ -240,37 +335,9 @@ impl Problem {
     pub fn new(sample: &Sample, model: &ManoModel, cfg: &FitConfig) -> Result<Problem> {
         cfg.validate()?;
         sample.validate()?;
-        let window = Window::around(
-            &[&sample.object_mask, &sample.hand_mask],
-            cfg.window_margin,
-            cfg.render_size,
-        )?;
-        let s = window.scale();
-        let cam = sample.camera;
-        let soft = SoftSettings {
-            width: window.width,
-            height: window.height,
-            fx: cam.fx * s,
-            fy: cam.fy * s,
-            cx: (cam.cx - window.x0) * s,
-            cy: (cam.cy - window.y0) * s,
-            sigma_ndc2: cfg.sigma,
-            blur_radius_ndc: cfg.blur_radius(),
-            faces_per_pixel: cfg.faces_per_pixel,
-        };
-        soft.validate()?;
-        let object_target = window.resample(&sample.object_mask);
-        let hand_target = window.resample(&sample.hand_mask);
-        let occlusion = window.resample(&sample.occlusion_mask);
-        // The hand is hidden where the object is, and where the occlusion mask says so — but
-        // not on its own pixels, which the occlusion mask includes where the hand covers the
-        // object.
-        let hand_occluder = (0..object_target.len())
-            .map(|i| object_target[i].max(occlusion[i] * (1.0 - hand_target[i])))
-            .collect();
         let dense = DenseHand::new(model)?;
         let hand_vertices = initial_hand(model, &sample.hand);
-        let contact_map = contact_map(&dense, sample)?;
+        let contact_map = contact_map(&dense, sample, cfg.contact_mode)?;
         let hand_contacts: Vec<f32> = crate::kernels::contact::cpu::sparse_gather(
             &contact_map,
             &hand_vertices.iter().map(|&x| x as f64).collect::<Vec<_>>(),
@@ -308,6 +375,7 @@ impl Problem {
             init_params.push(0.0);
             init_names.push(name);
         }
+        let cam = sample.camera;
         let flat: Vec<f32> = sample
             .object
             .mesh
@@ -315,6 +383,53 @@ impl Problem {
             .iter()
             .flatten()
             .copied()
+            .collect();
+        let object_vertices = centred(&flat);
+        let window = if cfg.full_resolution {
+            // The blur radius in frame pixels: farther than it, a face covers nothing.
+            let blur_px =
+                (cfg.blur_radius() as f64).sqrt() * cam.width.min(cam.height) as f64 / 2.0;
+            let mut boxes = vec![project_box(&cam, &hand_vertices)];
+            for p in init_params.chunks_exact(OBJECT_PARAMS) {
+                boxes.push(project_box(&cam, &super::posed(p, &object_vertices)));
+            }
+            Window::full_resolution(
+                &[&sample.object_mask, &sample.hand_mask],
+                &boxes,
+                cfg.window_margin,
+                blur_px as f32 + 2.0,
+            )?
+        } else {
+            Window::around(
+                &[&sample.object_mask, &sample.hand_mask],
+                cfg.window_margin,
+                cfg.render_size,
+            )?
+        };
+        let s = window.scale();
+        let soft = SoftSettings {
+            width: window.width,
+            height: window.height,
+            fx: cam.fx * s,
+            fy: cam.fy * s,
+            cx: (cam.cx - window.x0) * s,
+            cy: (cam.cy - window.y0) * s,
+            sigma_ndc2: cfg.sigma,
+            blur_radius_ndc: cfg.blur_radius(),
+            faces_per_pixel: cfg.faces_per_pixel,
+            // At full resolution σ and the blur are the whole frame's NDC units, so that the
+            // window renders what the frame would; the tuned preset keeps the window's own.
+            ndc_side: cfg.full_resolution.then_some(cam.width.min(cam.height)),
+        };
+        soft.validate()?;
+        let object_target = window.resample(&sample.object_mask);
+        let hand_target = window.resample(&sample.hand_mask);
+        let occlusion = window.resample(&sample.occlusion_mask);
+        // The hand is hidden where the object is, and where the occlusion mask says so — but
+        // not on its own pixels, which the occlusion mask includes where the hand covers the
+        // object.
+        let hand_occluder = (0..object_target.len())
+            .map(|i| object_target[i].max(occlusion[i] * (1.0 - hand_target[i])))
             .collect();
         Ok(Problem {
             window,
@@ -324,7 +439,7 @@ impl Problem {
             occlusion,
             hand_occluder,
             origin,
-            object_vertices: centred(&flat),
+            object_vertices,
             object_faces: sample.object.mesh.faces.clone(),
             object_contacts,
             hand_vertices,

@@ -176,6 +176,9 @@ pub struct HandMesh {
     pub vertices: Vec<f32>,
     /// The file's own triangles (empty when it has none); outputs draw the hand with them.
     pub faces: Vec<[u32; 3]>,
+    /// The MANO parameters the mesh was made from (WiLoR's), when known: stage 3 starts from
+    /// them, as published EC-fit's does, while stages 1 and 2 use the mesh itself.
+    pub mano: Option<ManoParams>,
 }
 
 /// One bijective contact pair.
@@ -214,6 +217,10 @@ pub struct Sample {
     pub contacts: Vec<Contact>,
     /// Category pose priors, row-major rotation matrices.
     pub pose_priors: Vec<[f32; 9]>,
+    /// The dense-to-MANO vertex table of the contacts' `sparse` mode (published EC-fit's
+    /// `sparse_dense_mapping.json`, this side's `dense2sparse`; 3106 MANO ids), when the user
+    /// gives it; `None` uses [`crate::hand::dense::sparse_rule`].
+    pub dense_to_sparse: Option<Vec<u32>>,
 }
 
 #[derive(Deserialize)]
@@ -330,28 +337,17 @@ impl Sample {
                 )))
             }
         };
+        if let Some(m) = &j.hand.mano {
+            check_mano(m).map_err(bad)?;
+        }
         let hand = match (j.hand.mano, j.hand.mesh) {
-            (Some(m), None) => {
-                for (n, v, len) in [
-                    ("global_orient", &m.global_orient, 3),
-                    ("hand_pose", &m.hand_pose, 45),
-                    ("betas", &m.betas, 10),
-                    ("transl", &m.transl, 3),
-                ] {
-                    if v.len() != len {
-                        return Err(bad(format!(
-                            "hand.mano.{n} has {} numbers, expected {len}",
-                            v.len()
-                        )));
-                    }
-                    if v.iter().any(|x| !x.is_finite()) {
-                        return Err(bad(format!("hand.mano.{n} holds a non-finite number")));
-                    }
-                }
-                HandInit::Mano(m)
+            (Some(m), None) => HandInit::Mano(m),
+            (mano, Some(p)) => {
+                let mut mesh = load_hand_mesh(&dir.join(p))?;
+                mesh.mano = mano;
+                HandInit::Mesh(mesh)
             }
-            (None, Some(p)) => HandInit::Mesh(load_hand_mesh(&dir.join(p))?),
-            _ => return Err(bad("hand needs exactly one of `mano` and `mesh`".into())),
+            (None, None) => return Err(bad("hand needs `mano`, `mesh`, or both".into())),
         };
         let category = Category::from_name(&j.object.category);
         let object = match (&j.object.template, &j.object.degrees_of_scale) {
@@ -399,6 +395,7 @@ impl Sample {
             object,
             contacts: j.contacts,
             pose_priors,
+            dense_to_sparse: None,
         };
         s.validate().map_err(|e| bad(e.to_string()))?;
         Ok(s)
@@ -576,7 +573,32 @@ fn load_hand_mesh(path: &Path) -> Result<HandMesh> {
             vertices.len() / 3
         )));
     }
-    Ok(HandMesh { vertices, faces })
+    Ok(HandMesh {
+        vertices,
+        faces,
+        mano: None,
+    })
+}
+
+/// The lengths and finiteness of MANO parameters, naming the field at fault.
+fn check_mano(m: &ManoParams) -> std::result::Result<(), String> {
+    for (n, v, len) in [
+        ("global_orient", &m.global_orient, 3),
+        ("hand_pose", &m.hand_pose, 45),
+        ("betas", &m.betas, 10),
+        ("transl", &m.transl, 3),
+    ] {
+        if v.len() != len {
+            return Err(format!(
+                "hand.mano.{n} has {} numbers, expected {len}",
+                v.len()
+            ));
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(format!("hand.mano.{n} holds a non-finite number"));
+        }
+    }
+    Ok(())
 }
 
 impl Sample {
@@ -618,7 +640,11 @@ impl Sample {
                     &m.vertices,
                     &m.faces,
                 )?;
-                serde_json::json!({"side": side_name(self.side), "mesh": "hand.obj"})
+                match &m.mano {
+                    Some(p) => serde_json::json!({"side": side_name(self.side), "mesh": "hand.obj",
+                                                 "mano": p}),
+                    None => serde_json::json!({"side": side_name(self.side), "mesh": "hand.obj"}),
+                }
             }
         };
         let json = serde_json::json!({

@@ -313,6 +313,7 @@ pub fn generate(gpu: &Gpu, model: &ManoModel, o: &SyntheticOptions) -> Result<Sy
         object: template,
         contacts,
         pose_priors: Vec::new(),
+        dense_to_sparse: None,
     };
     sample.validate()?;
     Ok(SyntheticSample {
@@ -393,6 +394,7 @@ fn render_masks(
         sigma_ndc2: 1e-4,
         blur_radius_ndc: 0.0,
         faces_per_pixel: 1,
+        ndc_side: None,
     };
     let (_, face) = hard_mask(&s, &verts, &faces);
     let nh = hand_faces.len() as i64;
@@ -585,6 +587,7 @@ pub fn evaluate(
         sigma_ndc2: 1e-4,
         blur_radius_ndc: 0.0,
         faces_per_pixel: 1,
+        ndc_side: None,
     };
     let (cov, _) = hard_mask(&set, &r.object_final, &s.sample.object.mesh.faces);
     let (mut inter, mut uni) = (0usize, 0usize);

@@ -16,7 +16,15 @@ pub struct DenseHand {
     pub faces: Vec<[u32; 3]>,
     /// Edge `e` gives dense vertex `778 + e` as its midpoint.
     pub edges: Vec<[u32; 2]>,
-    /// For each dense vertex, its nearest MANO vertex on the template (ties → the lower id).
+    /// For each dense vertex, the MANO vertex a `sparse`-mode contact on it pulls: itself for
+    /// the first 778; for the midpoint of edge (a, b), the template vertex nearest to the edge's
+    /// Loop-subdivision point ⅜(a + b) + ⅛(c + d), c and d the opposite corners of its two
+    /// faces (ties → the lower id). Measured against published EC-fit's
+    /// `sparse_dense_mapping.json` on nine posed WiLoR hands (the licensed template was not at
+    /// hand): 1689–1940 of the 2328 midpoints agree (mean 1836, 79 %; 1.3–1.9 mm mean, 19–29 mm
+    /// largest distance between the two picks), where the nearest vertex to the plain midpoint
+    /// agrees for ≈ 992 and the higher-id endpoint for 1146. The table is not reproduced
+    /// exactly: about 700 edges are near-ties. Pass the user's table for EC-fit's exact picks.
     pub dense_to_sparse: Vec<u32>,
     /// For each MANO vertex, the dense vertices whose nearest MANO vertex it is (itself first).
     pub sparse_to_dense: Vec<Vec<u32>>,
@@ -34,29 +42,45 @@ impl DenseHand {
                 NUM_VERTS + edges.len()
             )));
         }
-        let dense = cpu::midpoints(&model.v_template, &edges);
-        let p = |v: &[f32], i: usize| [v[i * 3] as f64, v[i * 3 + 1] as f64, v[i * 3 + 2] as f64];
-        let mut dense_to_sparse = Vec::with_capacity(NUM_DENSE_VERTS);
-        let mut sparse_to_dense = vec![Vec::new(); NUM_VERTS];
-        for d in 0..NUM_DENSE_VERTS {
-            let x = p(&dense, d);
-            let nearest = if d < NUM_VERTS {
-                d
-            } else {
-                (0..NUM_VERTS)
-                    .map(|s| {
-                        let y = p(&model.v_template, s);
-                        (
-                            (x[0] - y[0]).powi(2) + (x[1] - y[1]).powi(2) + (x[2] - y[2]).powi(2),
-                            s,
-                        )
-                    })
-                    .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
-                    .map(|(_, s)| s)
-                    .unwrap_or(0)
+        let closed = model.closed_faces();
+        let mut opposite: std::collections::HashMap<[u32; 2], Vec<u32>> =
+            std::collections::HashMap::new();
+        for f in &closed {
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                opposite
+                    .entry([a.min(b), a.max(b)])
+                    .or_default()
+                    .push(f[(k + 2) % 3]);
+            }
+        }
+        let t = &model.v_template;
+        let p = |i: u32| {
+            let i = i as usize;
+            [t[i * 3] as f64, t[i * 3 + 1] as f64, t[i * 3 + 2] as f64]
+        };
+        let mut dense_to_sparse: Vec<u32> = (0..NUM_VERTS as u32).collect();
+        let mut sparse_to_dense: Vec<Vec<u32>> = (0..NUM_VERTS as u32).map(|i| vec![i]).collect();
+        for (e, &[a, b]) in edges.iter().enumerate() {
+            let (pa, pb) = (p(a), p(b));
+            let q: [f64; 3] = match opposite.get(&[a.min(b), a.max(b)]).map(Vec::as_slice) {
+                Some(&[c, d]) => {
+                    let (pc, pd) = (p(c), p(d));
+                    std::array::from_fn(|k| 0.375 * (pa[k] + pb[k]) + 0.125 * (pc[k] + pd[k]))
+                }
+                // Not two faces on the edge: the plain midpoint.
+                _ => std::array::from_fn(|k| 0.5 * (pa[k] + pb[k])),
             };
-            dense_to_sparse.push(nearest as u32);
-            sparse_to_dense[nearest].push(d as u32);
+            let nearest = (0..NUM_VERTS as u32)
+                .map(|v| {
+                    let y = p(v);
+                    let d2: f64 = (0..3).map(|k| (q[k] - y[k]).powi(2)).sum();
+                    (d2, v)
+                })
+                .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
+                .map_or(a, |(_, v)| v);
+            dense_to_sparse.push(nearest);
+            sparse_to_dense[nearest as usize].push((NUM_VERTS + e) as u32);
         }
         Ok(DenseHand {
             faces,

@@ -37,12 +37,21 @@ pub struct SoftSettings {
     pub blur_radius_ndc: f32,
     /// Nearest faces blended per pixel (PyTorch3D's `faces_per_pixel`).
     pub faces_per_pixel: usize,
+    /// The shorter side, in pixels, of the image whose NDC units σ and the blur radius are
+    /// stated in: `None` for this image's own; a window cut from a larger frame passes the
+    /// frame's, so that it renders exactly what the frame would.
+    pub ndc_side: Option<usize>,
 }
 
 impl SoftSettings {
+    /// The blur radius in pixels (the farthest a face can be from a pixel and still cover it).
+    pub fn blur_radius_px(&self) -> f64 {
+        (self.blur_radius_ndc as f64 / self.ndc2_per_px2()).sqrt()
+    }
+
     /// Squared NDC units per squared pixel.
     pub fn ndc2_per_px2(&self) -> f64 {
-        let s = 2.0 / self.width.min(self.height) as f64;
+        let s = 2.0 / self.ndc_side.unwrap_or(self.width.min(self.height)) as f64;
         s * s
     }
 
@@ -84,6 +93,9 @@ impl SoftSettings {
         }
         if self.faces_per_pixel == 0 || self.faces_per_pixel > 128 {
             return bad("faces_per_pixel", self.faces_per_pixel as f64);
+        }
+        if self.ndc_side == Some(0) {
+            return bad("ndc_side", 0.0);
         }
         Ok(())
     }
