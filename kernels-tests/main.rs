@@ -10,6 +10,7 @@ mod activation;
 mod attention;
 mod camera;
 mod contact;
+mod ecfit;
 mod elementwise;
 mod fit;
 mod fuzz;
