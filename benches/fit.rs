@@ -3,7 +3,8 @@
 //! average: object vertex error after stage 1 and at the end (the paper's "Pose L2 error"),
 //! MRRPE, CDev, mask IoU, hand error, seconds — noise-free (exact hand, exact contacts) and
 //! noisy (hand initialisation perturbed by 10–20 mm and 10°, contacts moved up to 5 mm).
-//! `cargo bench --bench fit [-- quick] [-- samples N]`
+//! `cargo bench --bench fit [-- quick] [-- samples N] [-- preset ecfit-epic|hopgpu-tuned|both]`
+//! (default both: each preset's figures, on the same samples).
 
 use hopgpu::fit::synthetic::{self, Evaluation, SyntheticOptions};
 use hopgpu::fit::{self, FitConfig};
@@ -26,12 +27,29 @@ fn main() -> hopgpu::Result<()> {
         gpu.adapter_name(),
         gpu.adapter_info().backend
     );
-    let mut cfg = FitConfig::default();
-    if quick {
-        cfg.stage1.steps = 100;
-        cfg.stage2.steps = 100;
-        cfg.stage3.steps = 100;
+    let preset = args
+        .iter()
+        .position(|a| a == "preset")
+        .and_then(|i| args.get(i + 1))
+        .map_or("both", String::as_str);
+    let presets: Vec<&str> = match preset {
+        "both" => vec!["ecfit-epic", "hopgpu-tuned"],
+        p => vec![p],
+    };
+    for name in presets {
+        let mut cfg = FitConfig::preset(name)?;
+        if quick {
+            cfg.stage1.steps = 100;
+            cfg.stage2.steps = 100;
+            cfg.stage3.steps = 100;
+        }
+        println!("preset {name}");
+        bench(&gpu, &cfg, samples)?;
     }
+    Ok(())
+}
+
+fn bench(gpu: &Gpu, cfg: &FitConfig, samples: usize) -> hopgpu::Result<()> {
     println!(
         "config {} initialisations, steps {}/{}/{}, render {} px, {} steps per submit",
         cfg.initialisations,
@@ -58,9 +76,9 @@ fn main() -> hopgpu::Result<()> {
                 hand_noise: noisy,
                 contact_noise_m: if noisy { 0.005 } else { 0.0 },
             };
-            let s = synthetic::generate(&gpu, &model, &opts)?;
-            let r = fit::fit(&gpu, &s.sample, &model, &cfg, &mut |_| {})?;
-            let e = synthetic::evaluate(&gpu, &s, &r, &model)?;
+            let s = synthetic::generate(gpu, &model, &opts)?;
+            let r = fit::fit(gpu, &s.sample, &model, cfg, &mut |_| {})?;
+            let e = synthetic::evaluate(gpu, &s, &r, &model)?;
             println!(
                 "fit_{label}_{i}_{} stage1 {:.2} mm final {:.2} mm mrrpe {:.2} mm cdev {:.2} mm iou {:.3} hand {:.2}->{:.2} mm pen {:.2} mm {:.2} cm3 {:.1} s ({} contacts, best init {})",
                 opts.category.name(),

@@ -27,6 +27,7 @@ pub mod output;
 pub mod pico;
 pub mod plausible;
 pub mod problem;
+pub mod rebase;
 pub mod sample;
 pub mod synthetic;
 pub mod twin;

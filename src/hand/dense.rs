@@ -109,11 +109,10 @@ impl DenseHand {
 /// identity). EC-fit fits a dense contact on the MANO vertex this map names. Measured on the
 /// file against the dense numbering above (with EC-fit's seal): for each midpoint it names an
 /// endpoint of its edge 2092 times (946 the lower id, 1146 the higher) and another vertex 236
-/// times, the same for both sides. That fits a nearest-vertex map of the template (a midpoint
-/// is equidistant from its endpoints, so rounding decides between them), which no rule of the
-/// topology alone reproduces; it is unverified here, as MANO's template is licensed.
-/// [`DenseHand::dense_to_sparse`] is the nearest-vertex rule on the model's own template. The
-/// file is not shipped: pass the user's copy.
+/// times (of those, 220 an opposite corner of one of the edge's two faces), the same list for
+/// both sides; no rule of the topology alone reproduces it. [`DenseHand::dense_to_sparse`] is
+/// the closest rule found (nearest vertex to the Loop-subdivision point, 79 % agreement on
+/// posed hands). The file is not shipped: pass the user's copy.
 pub fn load_dense_to_sparse(path: &std::path::Path, side: super::Side) -> Result<Vec<u32>> {
     let text = crate::io::read_text(path, crate::io::MAX_JSON_FILE_BYTES)?;
     parse_dense_to_sparse(&path.display().to_string(), &text, side)
