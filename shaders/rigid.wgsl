@@ -8,12 +8,19 @@
 //   backward: one workgroup of WG lanes per b reduces A = Σ_n g_n p_nᵀ (9) and Σ_n g_n (3),
 //     then one invocation forms ∂L/∂R = s A, ∂L/∂t = Σ g, ∂L/∂log_s = s Σ_ij R_ij A_ij and runs
 //     the Gram–Schmidt backward to ∂L/∂d6. `accumulate` ≠ 0 adds into the output.
+//   linear_scale ≠ 0: s = params[9] itself and ∂L/∂s = Σ_ij R_ij A_ij (published EC-fit's
+//     parametrisation). per_hypothesis ≠ 0: pts is [B, N, 3], hypothesis b reads row b; else
+//     [N, 3] shared. With both 0 every value computed is the original kernel's, bit for bit.
 
 struct Params {
     batch: u32,
     points: u32,
     accumulate: u32,
     chunk: u32,
+    linear_scale: u32,
+    per_hypothesis: u32,
+    _p0: u32,
+    _p1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -49,6 +56,17 @@ fn frame(b: u32) -> Frame {
     return f;
 }
 
+// The scale s of hypothesis b.
+fn scale_of(b: u32) -> f32 {
+    let l = prm[10u * b + 9u];
+    return select(exp(l), l, p.linear_scale != 0u);
+}
+
+// Index of hypothesis b's first point in pts.
+fn point_base(b: u32) -> u32 {
+    return select(0u, b * p.points, p.per_hypothesis != 0u);
+}
+
 // Every invocation of a workgroup shares b, so the hypothesis' loads and its Gram–Schmidt are
 // uniform across the workgroup.
 @compute @workgroup_size(64)
@@ -58,11 +76,13 @@ fn rigid_forward(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
     let f = frame(b);
     let o = 10u * b;
     let t = vec3<f32>(prm[o + 6u], prm[o + 7u], prm[o + 8u]);
-    let s = exp(prm[o + 9u]);
+    let s = scale_of(b);
+    let base = point_base(b);
     let start = wg.x * p.chunk;
     let end = min(p.points, start + p.chunk);
     for (var n = start + lid; n < end; n += 64u) {
-        let q = vec3<f32>(pts[3u * n], pts[3u * n + 1u], pts[3u * n + 2u]);
+        let j = 3u * (base + n);
+        let q = vec3<f32>(pts[j], pts[j + 1u], pts[j + 2u]);
         let r = s * vec3<f32>(dot(f.b1, q), dot(f.b2, q), dot(f.b3, q)) + t;
         let i = 3u * (b * p.points + n);
         out[i] = r.x;
@@ -95,8 +115,10 @@ fn rigid_backward(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     var r1 = vec3<f32>(0.0);
     var r2 = vec3<f32>(0.0);
     var sg = vec3<f32>(0.0);
+    let base = point_base(b);
     for (var n = lid; n < n_end; n += WG) {
-        let q = vec3<f32>(pts[3u * n], pts[3u * n + 1u], pts[3u * n + 2u]);
+        let j = 3u * (base + n);
+        let q = vec3<f32>(pts[j], pts[j + 1u], pts[j + 2u]);
         let gi = 3u * (b * p.points + n);
         let g = vec3<f32>(grads[gi], grads[gi + 1u], grads[gi + 2u]);
         r0 += g.x * q;
@@ -124,12 +146,14 @@ fn rigid_backward(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     let a2 = part[0][2];
     let f = frame(b);
     let o = 10u * b;
-    let s = exp(prm[o + 9u]);
+    let s = scale_of(b);
     // ∂L/∂R rows.
     let g1 = s * a0;
     let g2 = s * a1;
     let g3 = s * a2;
-    let g_log = s * (dot(f.b1, a0) + dot(f.b2, a1) + dot(f.b3, a2));
+    // ∂L/∂s = Σ_ij R_ij A_ij; per unit of log s (the default), times s.
+    let g_s = dot(f.b1, a0) + dot(f.b2, a1) + dot(f.b3, a2);
+    let g_log = select(s * g_s, g_s, p.linear_scale != 0u);
     // b3 = b1 × b2.
     var gb1 = g1 + cross(f.b2, g3);
     let gb2 = g2 + cross(g3, f.b1);

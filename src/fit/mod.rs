@@ -145,7 +145,7 @@ const HAND_SLOTS: [&str; 6] = [
 pub fn posed(params: &[f32], points: &[f32]) -> Vec<f32> {
     let p: [f64; OBJECT_PARAMS] = std::array::from_fn(|i| params[i] as f64);
     let pts: Vec<f64> = points.iter().map(|&x| x as f64).collect();
-    rigid::cpu::rigid_forward(&p, &pts)
+    rigid::cpu::rigid_forward(&p, &pts, rigid::Scale::Log)
         .iter()
         .map(|&x| x as f32)
         .collect()

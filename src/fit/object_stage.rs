@@ -10,6 +10,7 @@ use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
 use crate::error::Result;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::kernels::layout::{self, CopyDesc};
+use crate::kernels::rigid::RigidOptions;
 use crate::kernels::{
     contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad,
 };
@@ -195,7 +196,14 @@ impl ObjectStage {
         let (b, nc, nv) = (self.batch, self.inputs.nc, self.inputs.nv);
         let wt = &cfg.weights;
         let oc = plan.temp("object.contact_points_posed", &[b, nc, 3])?;
-        rigid::rigid_forward(plan, b, params, x.contacts_object, oc)?;
+        rigid::rigid_forward(
+            plan,
+            b,
+            params,
+            x.contacts_object,
+            oc,
+            RigidOptions::default(),
+        )?;
         let g_oc = plan.temp("∂L/∂object_contacts", &[b, nc, 3])?;
         let g_hc = plan.temp("∂L/∂hand_contacts (unused)", &[b, nc, 3])?;
         contact::contact_loss(
@@ -210,13 +218,22 @@ impl ObjectStage {
             (SLOTS, 0),
         )?;
         let grad = plan.temp("∂L/∂object_params", &[b, OBJECT_PARAMS])?;
-        rigid::rigid_backward(plan, b, params, x.contacts_object, g_oc, grad, false)?;
+        rigid::rigid_backward(
+            plan,
+            b,
+            params,
+            x.contacts_object,
+            g_oc,
+            grad,
+            false,
+            RigidOptions::default(),
+        )?;
         if terms == ObjectTerms::Contact {
             return Ok(grad);
         }
         let s = &self.inputs.soft;
         let verts = plan.temp("object.vertices_posed", &[b, nv, 3])?;
-        rigid::rigid_forward(plan, b, params, x.template, verts)?;
+        rigid::rigid_forward(plan, b, params, x.template, verts, RigidOptions::default())?;
         let alpha = plan.temp("object.silhouette", &[b, s.height, s.width])?;
         let fwd = soft::soft_silhouette_batch(plan, s, b, verts, x.faces, alpha)?;
         let g_alpha = plan.temp("∂L/∂silhouette", &[b, s.height, s.width])?;
@@ -258,7 +275,16 @@ impl ObjectStage {
         )?;
         let g_v = plan.temp("∂L/∂vertices", &[b, nv, 3])?;
         elementwise::add(plan, g_sil, g_pen, g_v)?;
-        rigid::rigid_backward(plan, b, params, x.template, g_v, grad, true)?;
+        rigid::rigid_backward(
+            plan,
+            b,
+            params,
+            x.template,
+            g_v,
+            grad,
+            true,
+            RigidOptions::default(),
+        )?;
         prior::param_prior(plan, b, params, &x.prior, grad, losses, (SLOTS, 4))?;
         Ok(grad)
     }

@@ -5,6 +5,7 @@
 use super::config::FitConfig;
 use super::object_stage::{ObjectTerms, SLOTS};
 use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
+use crate::kernels::rigid::Scale;
 use crate::kernels::{contact, mask_loss, prior, rigid, sdf_grid};
 use crate::render::soft::cpu::soft_silhouette;
 
@@ -49,16 +50,16 @@ pub fn object_loss(
     let w = &cfg.weights;
     let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
     let mut row = [0.0; SLOTS];
-    let oc = rigid::cpu::rigid_forward(params, &f(&p.object_contacts));
+    let oc = rigid::cpu::rigid_forward(params, &f(&p.object_contacts), Scale::Log);
     let (lc, g_oc) = contact::cpu::contact_loss(&f(&p.hand_contacts), &oc);
     row[0] = lc;
     let g_oc: Vec<f64> = g_oc.iter().map(|g| g * w.contact as f64).collect();
-    let mut grad = rigid::cpu::rigid_backward(params, &f(&p.object_contacts), &g_oc);
+    let mut grad = rigid::cpu::rigid_backward(params, &f(&p.object_contacts), &g_oc, Scale::Log);
     if terms == ObjectTerms::Contact {
         return (row, w.contact as f64 * lc, grad);
     }
     let tv = f(&p.object_vertices);
-    let verts = rigid::cpu::rigid_forward(params, &tv);
+    let verts = rigid::cpu::rigid_forward(params, &tv, Scale::Log);
     let v32: Vec<f32> = verts.iter().map(|&x| x as f32).collect();
     let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.object_faces, None);
     let (wi, wc) = (w.object_mask as f64, w.object_centroid as f64);
@@ -78,7 +79,7 @@ pub fn object_loss(
         sdf_grid::cpu::penetration(grid.spec, grid.values, &verts, w.object_penetration as f64);
     row[3] = pen;
     let g_v: Vec<f64> = g_sil.iter().zip(&g_pen).map(|(a, b)| a + b).collect();
-    let g_rest = rigid::cpu::rigid_backward(params, &tv, &g_v);
+    let g_rest = rigid::cpu::rigid_backward(params, &tv, &g_v, Scale::Log);
     let mut quad = [0.0; OBJECT_PARAMS];
     quad[LOG_SCALE] = w.scale as f64;
     let zero = [0.0; OBJECT_PARAMS];
