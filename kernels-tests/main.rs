@@ -9,6 +9,7 @@ mod gen_linear;
 mod activation;
 mod attention;
 mod camera;
+mod collision;
 mod contact;
 mod elementwise;
 mod fit;

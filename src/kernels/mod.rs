@@ -12,6 +12,7 @@ use crate::gpu::{grid_1d, PlanBuilder, Value};
 pub mod activation;
 pub mod attention;
 pub mod camera;
+pub mod collision;
 pub mod contact;
 pub mod elementwise;
 pub mod layernorm;
@@ -48,6 +49,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
     ("attention", attention::SOURCE),
     ("camera", camera::SOURCE),
+    ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
@@ -158,7 +160,8 @@ pub(crate) fn row_lanes(plan: &PlanBuilder) -> f64 {
     }
 }
 
-/// Lanes per hypothesis for the per-hypothesis reductions of EC-fit (`rigid`, `sdf_grid`): 16
+/// Lanes per hypothesis for the per-hypothesis reductions of EC-fit (`rigid`, `sdf_grid`,
+/// `collision`): 16
 /// on CPU adapters (llvmpipe runs a workgroup's SIMD groups one after another and pays for each
 /// barrier; measured 1.2–2× faster than 64), 128 elsewhere.
 pub(crate) fn hypothesis_lanes(plan: &PlanBuilder) -> u32 {
