@@ -198,7 +198,7 @@ impl CollisionGrid {
 }
 
 /// Builds the grid of `spec` for the mesh `vertices` [V, 3] (metres; the ones `spec` was made
-/// from) and `faces`, on the GPU in one submit → φ [G³] (normalised units, x fastest).
+/// from) and `faces`, on the GPU in one submit → φ `[G³]` (normalised units, x fastest).
 /// Errors if `vertices` do not give `spec` (a grid built for one mesh and sampled against
 /// another's cube would be silently wrong), on bad faces, and on meshes over
 /// [`sdf::CPU_MAX_FACES`](super::sdf::CPU_MAX_FACES) faces on CPU adapters.
@@ -240,7 +240,7 @@ pub fn build(
 
 /// Records the grid build into `plan` (two dispatches): `nodes` = [`CollisionGrid::node_points`]
 /// [G³, 3], the mesh (`vertices` [V, 3] metres, `faces` from
-/// [`sdf::face_words`](super::sdf::face_words)) → `grid` [G³] = max(ψ, 0) / h, ψ the signed
+/// [`sdf::face_words`](super::sdf::face_words)) → `grid` `[G³]` = max(ψ, 0) / h, ψ the signed
 /// distance (positive inside).
 pub fn record_build(
     plan: &mut PlanBuilder,
@@ -266,7 +266,7 @@ pub fn record_build(
 }
 
 /// EC-fit's collision loss of `points` [B, N, 3] (metres, the frame of M) against `grid` (the
-/// [G³] output of [`build`] for `spec`):
+/// `[G³]` output of [`build`] for `spec`):
 ///
 /// * `grad_out` [B, N, 3] ← weight · ∂(S²)/∂p = weight · 2 S ρ'(φ(p)) ∇φ(p) (per metre);
 /// * `losses[b · loss_stride + loss_slot]` ← weight · S² (dimensionless × weight); the other
@@ -405,7 +405,7 @@ pub mod cpu {
     use super::{CollisionGrid, ROBUSTIFIER};
     use crate::kernels::sdf::cpu as sdf;
 
-    /// The grid [G³] as [`build`](super::build) computes it: max(ψ, 0) / h at
+    /// The grid `[G³]` as [`build`](super::build) computes it: max(ψ, 0) / h at
     /// [`CollisionGrid::node_points`], ψ from [`sdf::signed_distance`] (winding-number inside).
     pub fn build(spec: &CollisionGrid, vertices: &[f32], faces: &[[u32; 3]]) -> Vec<f64> {
         spec.node_points()
@@ -489,7 +489,7 @@ pub mod cpu {
         dot(e2, qv) * inv >= 0.0
     }
 
-    /// φ(p) and ∇φ(p) (per metre) from `grid` [G³]: torch's `grid_sample(align_corners=True,
+    /// φ(p) and ∇φ(p) (per metre) from `grid` `[G³]`: torch's `grid_sample(align_corners=True,
     /// padding_mode='zeros')` at u = (p − c) / h, and its backward.
     pub fn sample(spec: &CollisionGrid, grid: &[f32], p: [f64; 3]) -> (f64, [f64; 3]) {
         let g = spec.size;

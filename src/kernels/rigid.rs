@@ -41,7 +41,7 @@ const BACKWARD: KernelSpec = KernelSpec {
 /// What `params[9]` means.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Scale {
-    /// `params[9]` is log s (the default; EC-fit's `OBJECT_PARAMS` layout): s = exp(params[9]),
+    /// `params[9]` is log s (the default; EC-fit's `OBJECT_PARAMS` layout): s = `exp(params[9])`,
     /// and the backward gives ∂L/∂log s.
     #[default]
     Log,
@@ -114,7 +114,7 @@ fn check_inputs(
 
 /// `params` [B, 10] (see the module docs) and `points` (metres; [N, 3] shared by all B, or
 /// [B, N, 3] with [`Template::PerHypothesis`]) → `out` [B, N, 3] = s · R · p + t, metres, with
-/// s = exp(params[9]) ([`Scale::Log`], the default) or params[9] ([`Scale::Linear`]).
+/// s = `exp(params[9])` ([`Scale::Log`], the default) or `params[9]` ([`Scale::Linear`]).
 pub fn rigid_forward(
     plan: &mut PlanBuilder,
     batch: usize,
