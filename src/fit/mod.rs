@@ -19,6 +19,7 @@
 //! [`problem::Window`]); `twin` is the f64 CPU twin of the whole loss and its gradient.
 
 pub mod config;
+pub mod dataset;
 pub mod hand_stage;
 pub mod object_stage;
 pub mod output;
