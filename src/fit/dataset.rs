@@ -80,12 +80,13 @@ pub struct SampleEntry {
 /// Shard `index` of `count`: the samples whose position k in the dataset has
 /// `k % count == index`.
 ///
-/// Meant for job arrays: with SLURM, `#SBATCH --array=0-7` and
-/// `--shard ${SLURM_ARRAY_TASK_ID}/${SLURM_ARRAY_TASK_COUNT}` (or `Shard::new(id, 8)` with
-/// `id` read from `SLURM_ARRAY_TASK_ID`) give every task a disjoint part of the dataset, and
-/// together the tasks cover every sample exactly once. The array must be numbered 0..count
-/// with step 1. Each shard writes `summary.<i>-of-<n>.json/csv`, so shards sharing one output
-/// directory do not clobber each other; [`merge_summaries`] joins them.
+/// Meant for job arrays: with SLURM's `#SBATCH --array=0-7`, each task takes shard
+/// `SLURM_ARRAY_TASK_ID` of `SLURM_ARRAY_TASK_COUNT` (e.g. `Shard::parse` of
+/// `"$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT"`, or [`Dataset::shard`]`(id, 8)`): the tasks
+/// get disjoint parts of the dataset and together cover every sample exactly once. The array
+/// must be numbered 0..count with step 1. Each shard writes `summary.<i>-of-<n>.json/csv`,
+/// so shards sharing one output directory do not clobber each other; [`merge_summaries`]
+/// joins them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
     /// 0-based, below `count`.
