@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use hopgpu::fit::config::ContactMode;
+use hopgpu::fit::dataset::{self, Dataset};
 use hopgpu::fit::synthetic::{self, SyntheticOptions};
 use hopgpu::fit::{self, FitConfig, HandInit, Progress, Sample};
 use hopgpu::hand::{model_or_synthetic, ManoModel, Side};
@@ -20,6 +21,7 @@ usage: fit [--sample DIR | --ecfit DIR | --dataset DIR | --manifest FILE] [--out
            [--synthetic-mano] [--sparse-dense-map FILE] [--contacts sparse|dense]
            [--inits N] [--steps S1,S2,S3] [--render-size PX] [--seed N]
            [--category NAME] [--noise] [--write-sample DIR] [--shard I/N] [--rerun]
+       fit --merge-summaries --out DIR
 
 Fits EC-fit samples in three stages on the GPU — contact alignment, image-guided refinement,
 hand refinement — with N object initialisations at once, and writes OUT/params.json (with
@@ -37,7 +39,9 @@ Inputs:
                    sample is logged and skipped, OUT/summary.{json,csv} hold every figure
   --manifest FILE  the same for the folders listed in FILE (one per line, # comments)
   --shard I/N      only samples k with k mod N = I (0-based), for job arrays:
-                   --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT
+                   --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT; each shard
+                   writes OUT/summary.I-of-N.{json,csv}; --merge-summaries --out OUT
+                   merges them into OUT/summary.{json,csv}
   none             a synthetic sample (the synthetic stand-in hand grasping a procedural
                    --category object, default mug; --noise perturbs the hand initialisation
                    by 10-20 mm and 10 degrees), with errors against its ground truth;
@@ -61,6 +65,8 @@ enum Input {
     Ecfit(PathBuf),
     Dataset(PathBuf),
     Manifest(PathBuf),
+    /// Merge the shard summaries under --out.
+    Merge,
 }
 
 struct Args {
@@ -124,6 +130,10 @@ fn parse() -> Result<Option<Args>, String> {
                 };
             }
             "--out" => a.out = PathBuf::from(value("--out")?),
+            "--merge-summaries" => {
+                inputs += 1;
+                a.input = Input::Merge;
+            }
             "--preset" => a.preset = value("--preset")?,
             "--config" => a.config = Some(PathBuf::from(value("--config")?)),
             "--mano" => a.mano = Some(PathBuf::from(value("--mano")?)),
@@ -324,6 +334,20 @@ fn run(a: Args) -> hopgpu::Result<()> {
     if let Input::Dataset(_) | Input::Manifest(_) = &a.input {
         return run_dataset(&a, &cfg);
     }
+    if let Input::Merge = &a.input {
+        let s = dataset::merge_summaries(&a.out)?;
+        println!(
+            "merged {} samples into {}/summary.{{json,csv}}{}",
+            s.samples.len(),
+            a.out.display(),
+            if s.missing_shards.is_empty() {
+                String::new()
+            } else {
+                format!(" (shards missing: {:?})", s.missing_shards)
+            }
+        );
+        return Ok(());
+    }
     let loaded = match &a.input {
         Input::Synthetic => None,
         input => Some(load(&a, input)?),
@@ -409,8 +433,128 @@ fn run(a: Args) -> hopgpu::Result<()> {
     Ok(())
 }
 
-fn run_dataset(_a: &Args, _cfg: &FitConfig) -> hopgpu::Result<()> {
-    Err(hopgpu::Error::Invalid("--dataset: not wired yet".into()))
+/// The figures of one fit for the dataset summary.
+fn summary_figures(r: &fit::FitResult, f: &fit::figures::Figures) -> dataset::Figures {
+    let b = r.best;
+    let last = |c: &fit::Curve| {
+        c.total
+            .last()
+            .and_then(|t| t.get(if t.len() > 1 { b } else { 0 }))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let mut out = dataset::Figures::new()
+        .with("object_iou", f.object_iou)
+        .with("object_iou_initial", f.object_iou_initial[b])
+        .with("object_iou_stage1", f.object_iou_stage1[b])
+        .with("hand_iou_initial", f.hand_iou_initial)
+        .with("hand_iou", f.hand_iou)
+        .with("scale", r.scale as f64)
+        .with("loss_stage1", last(&r.curves[0]))
+        .with("loss_stage2", last(&r.curves[1]))
+        .with("seconds_stage1", r.seconds[0])
+        .with("seconds_stage2", r.seconds[1])
+        .with("seconds_stage3", r.seconds[2])
+        .with("warnings", r.warnings.len() as f64)
+        .with("stage3_ran", r.hand_params.is_some() as u8 as f64);
+    if r.hand_params.is_some() {
+        out = out.with("loss_stage3", last(&r.curves[2]));
+    }
+    out.seconds = Some(r.seconds.iter().sum());
+    out.best_init = Some(r.init_names[b].clone());
+    out
+}
+
+fn run_dataset(a: &Args, cfg: &FitConfig) -> hopgpu::Result<()> {
+    let mut data = match &a.input {
+        Input::Dataset(dir) => Dataset::discover(dir)?,
+        Input::Manifest(file) => Dataset::from_manifest(file)?,
+        _ => unreachable!("run_dataset takes a dataset"),
+    };
+    if let Some(s) = &a.shard {
+        let shard = dataset::Shard::parse(s)?;
+        data = data.shard(shard.index, shard.count)?;
+    }
+    if data.is_empty() {
+        return Err(hopgpu::Error::Invalid(
+            "no samples: a sample folder holds sample.json (hopgpu) or \
+             corresponding_contacts.json (published EC-fit)"
+                .into(),
+        ));
+    }
+    let gpu = Gpu::new()?;
+    eprintln!(
+        "adapter {} ({:?}); {} samples{}, preset {:?}, {} initialisations",
+        gpu.adapter_name(),
+        gpu.adapter_info().backend,
+        data.len(),
+        data.shard
+            .map_or(String::new(), |s| format!(" (shard {s})")),
+        cfg.objective,
+        cfg.initialisations
+    );
+    let opts = dataset::RunOptions { rerun: a.rerun };
+    let summary = data.run(
+        &a.out,
+        &opts,
+        |entry, out| {
+            let input = match entry.kind {
+                dataset::SampleKind::Hopgpu => Input::Sample(entry.dir.clone()),
+                dataset::SampleKind::EcFit => Input::Ecfit(entry.dir.clone()),
+            };
+            let (sample, model, notes) = load(a, &input)?;
+            let (r, f) = fit_one(&gpu, &sample, &model, cfg, out, false)?;
+            let notes: Vec<String> = sample
+                .warnings()
+                .into_iter()
+                .chain(notes)
+                .chain(r.warnings.iter().cloned())
+                .collect();
+            if !notes.is_empty() {
+                let p = out.join("warnings.txt");
+                std::fs::write(&p, notes.join("\n") + "\n")
+                    .map_err(|e| hopgpu::Error::io(&p, e))?;
+            }
+            Ok(summary_figures(&r, &f))
+        },
+        &mut |p| {
+            let what = match (&p.sample.status, &p.sample.error) {
+                (_, Some(e)) => format!("FAILED: {e}"),
+                (s, None) => {
+                    let iou = p
+                        .sample
+                        .figures
+                        .as_ref()
+                        .and_then(|f| f.get("object_iou"))
+                        .map_or(String::new(), |v| format!(", object IoU {v:.3}"));
+                    format!("{}{iou}", s.name())
+                }
+            };
+            eprintln!(
+                "[{}/{}] {} {what} — {} failed, {:.0} s elapsed, ETA {}",
+                p.finished,
+                p.total,
+                p.sample.name,
+                p.failed,
+                p.elapsed_s,
+                p.eta_s.map_or("?".into(), dataset::format_eta)
+            );
+        },
+    )?;
+    println!(
+        "{} done, {} skipped (done before), {} failed; summary in {}",
+        summary.count(dataset::Status::Done),
+        summary.count(dataset::Status::Skipped),
+        summary.count(dataset::Status::Failed),
+        a.out.display()
+    );
+    if data.shard.is_some() {
+        println!(
+            "shards write their own summary files; merge them with \
+             fit --merge-summaries --out OUT"
+        );
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
