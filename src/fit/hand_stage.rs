@@ -165,6 +165,7 @@ impl HandStage {
                 iou: wt.hand_mask,
                 centroid: wt.hand_centroid,
             },
+            mask_loss::MaskLossForm::Hopgpu,
             alpha,
             masks,
             g_alpha,

@@ -231,6 +231,7 @@ impl ObjectStage {
                 iou: wt.object_mask,
                 centroid: wt.object_centroid,
             },
+            mask_loss::MaskLossForm::Hopgpu,
             alpha,
             mask_loss::Masks {
                 target: x.target,

@@ -1,6 +1,12 @@
 //! EC-fit's occlusion-aware mask loss on the GPU: soft IoU of the object's silhouette (minus the
 //! hand mask, clamped at 0) against the target mask, both outside the occluder, plus λ times the
 //! distance between the two masks' centroids (pixels); and its gradient with respect to α.
+//!
+//! Two forms, chosen by [`MaskLossForm`]: hopgpu's own ([`MaskLossForm::Hopgpu`], the default:
+//! occluder multiplied out of both masks, product union, centroids at pixel centres, distance in
+//! pixels) and published EC-fit's ([`MaskLossForm::EcFit`]: what its PyTorch code computes —
+//! occluder subtracted from the silhouette only, clamped union, centroids at integer (row, col),
+//! a constant centroid for an empty mask, distance divided by a length the caller gives).
 
 use super::{check_f32, check_numel, check_u32, grid, words};
 use crate::error::{Error, Result};
@@ -22,15 +28,88 @@ const GRAD: KernelSpec = KernelSpec {
     entry: "mask_grad",
     bindings: &[U, W, W, R, R, R, R, R],
 };
+const EC_SUMS: KernelSpec = KernelSpec {
+    family: "mask_loss",
+    source: SOURCE,
+    entry: "mask_sums_ec_fit",
+    bindings: &[U, W, X, R, R, R, R],
+};
+const EC_GRAD: KernelSpec = KernelSpec {
+    family: "mask_loss",
+    source: SOURCE,
+    entry: "mask_grad_ec_fit",
+    bindings: &[U, W, W, R, R, R, R, R],
+};
+
+/// Which definition of the mask loss [`mask_loss_batch`] computes. Both write (L_iou, L_c) into
+/// the same two slots of the loss row and ∂(w_iou L_iou + w_c L_c)/∂α with the same
+/// [`MaskWeights`]; they differ in what the masks mean and in the centroid term's units.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum MaskLossForm {
+    /// hopgpu's form (the default; see `cpu::mask_loss`): a = max(α − hand, 0)·(1 − occ),
+    /// b = target·(1 − occ), L_iou = 1 − Σab / Σ(a + b − ab), L_c = ‖centroid(a) −
+    /// centroid(b)‖ in pixels with pixel centres at (x + ½, y + ½).
+    #[default]
+    Hopgpu,
+    /// Published EC-fit's form (github ZJHTerry18/ec-fit, `phase2_image.py`
+    /// `calculate_silhouette_loss_iou`; see `cpu::mask_loss_ec_fit`), with PyTorch's autograd
+    /// semantics:
+    /// cur = clamp(clamp(α − hand, min=0) − occ, min=0) (the target is *not* masked by the
+    /// occluder), L_iou = 1 − Σ cur·target / Σ clamp(cur + target, 0, 1), and
+    /// L_c = ‖centroid(target) − centroid(cur)‖ / `centroid_norm`, where centroid(m) =
+    /// Σ m_p (row_p, col_p) / Σ m_p at integer pixel coordinates, row first, and an all-zero
+    /// mask's centroid is `empty_centroid` (carrying no gradient). Where both masks are empty
+    /// (PyTorch: 0/0 = NaN) the union is floored at 1e-12, giving L_iou = 1 and no gradient.
+    EcFit {
+        /// The length L_c is divided by; EC-fit uses the full frame's height H in pixels.
+        /// Finite and > 0.
+        centroid_norm: f32,
+        /// (row, col) in this window's pixel coordinates of an empty mask's centroid; EC-fit
+        /// uses (H/2, W/2) of the full frame, so a caller rendering a window at (row0, col0)
+        /// of the frame passes (H/2 − row0, W/2 − col0). Finite.
+        empty_centroid: [f32; 2],
+    },
+}
+
+impl MaskLossForm {
+    /// The form's entry points and its three extra parameter words (form-specific constants).
+    fn kernels(self) -> Result<(&'static KernelSpec, &'static KernelSpec, [u32; 3])> {
+        match self {
+            MaskLossForm::Hopgpu => Ok((&SUMS, &GRAD, [0; 3])),
+            MaskLossForm::EcFit {
+                centroid_norm,
+                empty_centroid,
+            } => {
+                let norm_ok = centroid_norm.is_finite() && centroid_norm > 0.0;
+                if !norm_ok || !empty_centroid.iter().all(|x| x.is_finite()) {
+                    return Err(Error::Invalid(format!(
+                        "mask loss (EC-fit form): centroid norm {centroid_norm} must be finite \
+                         and > 0 and the empty mask's centroid {empty_centroid:?} finite"
+                    )));
+                }
+                Ok((
+                    &EC_SUMS,
+                    &EC_GRAD,
+                    [
+                        centroid_norm.to_bits(),
+                        empty_centroid[0].to_bits(),
+                        empty_centroid[1].to_bits(),
+                    ],
+                ))
+            }
+        }
+    }
+}
 
 /// `alpha`, `target`, `hand`, `occluder` [H, W] → `g_alpha` [H, W] = ∂(L_iou + λ L_c)/∂α and
-/// `losses` \[2\] = (L_iou, L_c). Two dispatches; no readback.
+/// `losses` \[2\] = (L_iou, L_c), in the given [`MaskLossForm`]. Two dispatches; no readback.
 #[allow(clippy::too_many_arguments)]
 pub fn mask_loss(
     plan: &mut PlanBuilder,
     width: usize,
     height: usize,
     lambda: f32,
+    form: MaskLossForm,
     alpha: Value,
     target: Value,
     hand: Value,
@@ -52,7 +131,17 @@ pub fn mask_loss(
         iou: 1.0,
         centroid: lambda,
     };
-    mask_loss_batch(plan, shape, weights, alpha, masks, g_alpha, losses, (2, 0))
+    mask_loss_batch(
+        plan,
+        shape,
+        weights,
+        form,
+        alpha,
+        masks,
+        g_alpha,
+        losses,
+        (2, 0),
+    )
 }
 
 /// Batch and image size of [`mask_loss_batch`].
@@ -82,18 +171,20 @@ pub struct Masks {
 pub struct MaskWeights {
     /// Of L_iou.
     pub iou: f32,
-    /// λ, of L_c (pixels).
+    /// λ, of L_c (pixels in [`MaskLossForm::Hopgpu`], units of `centroid_norm` in
+    /// [`MaskLossForm::EcFit`]).
     pub centroid: f32,
 }
 
 /// `alpha` [B, H, W] → `g_alpha` [B, H, W] = ∂(w L_iou + λ L_c)/∂α and, per silhouette b, the
-/// unweighted (L_iou, L_c) at `losses`[b · stride + slot] and [… + 1] (`at` = (stride, slot)).
-/// Two dispatches; no readback.
+/// unweighted (L_iou, L_c) at `losses`[b · stride + slot] and [… + 1] (`at` = (stride, slot)),
+/// both as defined by `form` (see [`MaskLossForm`]). Two dispatches; no readback.
 #[allow(clippy::too_many_arguments)]
 pub fn mask_loss_batch(
     plan: &mut PlanBuilder,
     shape: MaskShape,
     weights: MaskWeights,
+    form: MaskLossForm,
     alpha: Value,
     masks: Masks,
     g_alpha: Value,
@@ -124,6 +215,7 @@ pub fn mask_loss_batch(
         )));
     }
     check_numel(plan, losses, "losses", batch * stride)?;
+    let (sums_spec, grad_spec, extra) = form.kernels()?;
     let p = words(&[
         check_u32("width", width)?,
         check_u32("height", height)?,
@@ -132,11 +224,15 @@ pub fn mask_loss_batch(
         check_u32("loss stride", stride)?,
         check_u32("loss slot", slot)?,
         0,
+        extra[0],
+        extra[1],
+        extra[2],
+        0,
         0,
     ]);
     let sums = plan.temp("mask_loss.sums", &[batch * 8])?;
     plan.dispatch(
-        &SUMS,
+        sums_spec,
         &[],
         &p,
         &[sums, alpha, masks.target, masks.hand, masks.occluder],
@@ -148,7 +244,7 @@ pub fn mask_loss_batch(
     }
     g[2] = check_u32("batch", batch)?;
     plan.dispatch(
-        &GRAD,
+        grad_spec,
         &[],
         &p,
         &[
@@ -164,7 +260,7 @@ pub fn mask_loss_batch(
     )
 }
 
-/// CPU twin (f64): (L_iou, L_c, ∂(L_iou + λ L_c)/∂α).
+/// CPU twins (f64): (L_iou, L_c, ∂(…)/∂α) of each [`MaskLossForm`](super::MaskLossForm).
 pub mod cpu {
     /// See the module docs; masks are [H × W] row-major.
     pub fn mask_loss(
@@ -217,5 +313,70 @@ pub mod cpu {
             })
             .collect();
         (1.0 - inter / uni, dist, grad)
+    }
+
+    /// Published EC-fit's form ([`MaskLossForm::EcFit`](super::MaskLossForm::EcFit)), masks
+    /// [H × W] row-major: (L_iou, L_c, ∂(w_iou L_iou + w_c L_c)/∂α) with `weights` = (w_iou,
+    /// w_c), `norm` the length L_c is divided by and `empty` the (row, col) centroid of an
+    /// all-zero mask. Gradients follow PyTorch's autograd: a clamp passes gradient where
+    /// min ≤ x ≤ max (inclusive), an empty mask's centroid is a constant, the centroid of a
+    /// non-empty mask gathers only its non-zero pixels, and ‖·‖ at 0 has gradient 0.
+    #[allow(clippy::too_many_arguments)]
+    pub fn mask_loss_ec_fit(
+        width: usize,
+        weights: (f64, f64),
+        norm: f64,
+        empty: [f64; 2],
+        alpha: &[f64],
+        target: &[f32],
+        hand: &[f32],
+        occ: &[f32],
+    ) -> (f64, f64, Vec<f64>) {
+        let n = alpha.len();
+        let x1: Vec<f64> = (0..n).map(|i| alpha[i] - hand[i] as f64).collect();
+        let x2: Vec<f64> = (0..n).map(|i| x1[i].max(0.0) - occ[i] as f64).collect();
+        let cur: Vec<f64> = x2.iter().map(|&x| x.max(0.0)).collect();
+        let t: Vec<f64> = target.iter().map(|&x| x as f64).collect();
+        let pos = |i: usize| [(i / width) as f64, (i % width) as f64];
+        let inter: f64 = (0..n).map(|i| cur[i] * t[i]).sum();
+        let uni: f64 = (0..n)
+            .map(|i| (cur[i] + t[i]).clamp(0.0, 1.0))
+            .sum::<f64>()
+            .max(1e-12);
+        let centroid = |m: &[f64]| -> (f64, [f64; 2]) {
+            let s: f64 = m.iter().filter(|&&v| v != 0.0).sum();
+            if m.iter().all(|&v| v == 0.0) {
+                return (0.0, empty);
+            }
+            let mut c = [0.0; 2];
+            for (i, &v) in m.iter().enumerate().filter(|(_, &v)| v != 0.0) {
+                c[0] += v * pos(i)[0];
+                c[1] += v * pos(i)[1];
+            }
+            (s, [c[0] / s, c[1] / s])
+        };
+        let (_, ct) = centroid(&t);
+        let (sc, cc) = centroid(&cur);
+        let dc = [ct[0] - cc[0], ct[1] - cc[1]];
+        let len = (dc[0] * dc[0] + dc[1] * dc[1]).sqrt();
+        let grad = (0..n)
+            .map(|i| {
+                // ∂cur/∂α: both clamps pass (inclusive at 0).
+                if x1[i] < 0.0 || x2[i] < 0.0 {
+                    return 0.0;
+                }
+                let u = f64::from(u8::from((0.0..=1.0).contains(&(cur[i] + t[i]))));
+                let mut g = -weights.0 * (t[i] * uni - inter * u) / (uni * uni);
+                // ∂L_c/∂cur_i = (cc − ct)/(‖·‖ norm) · (pos_i − cc)/Σcur, on non-zero pixels
+                // of a non-empty cur.
+                if cur[i] != 0.0 && sc > 0.0 && len > 0.0 {
+                    let x = pos(i);
+                    g -= weights.1 * (dc[0] * (x[0] - cc[0]) + dc[1] * (x[1] - cc[1]))
+                        / (len * norm * sc);
+                }
+                g
+            })
+            .collect();
+        (1.0 - inter / uni, len / norm, grad)
     }
 }
