@@ -97,6 +97,7 @@ fn contact_loss_matches_twin_shared_and_per_batch_hands() {
                 &mut plan,
                 batch,
                 weight,
+                contact::ContactForm::MeanDistance,
                 v[0],
                 v[1],
                 v[2],
@@ -151,6 +152,107 @@ fn contact_twin_gradient_matches_central_differences() {
             (num - g[i]).abs() < 1e-6,
             "component {i}: {num} vs {}",
             g[i]
+        );
+    }
+}
+
+#[test]
+fn contact_loss_mean_squared_matches_twin_shared_and_per_batch_hands() {
+    for &(c, batch) in &[(1usize, 1usize), (7, 3), (257, 2), (33, 7)] {
+        let mut rng = Rng::new(c as u64 * 5 + batch as u64);
+        let object = rng.vec(batch * c * 3, 0.05);
+        for per_batch in [false, true] {
+            let nh = if per_batch { batch } else { 1 };
+            let mut hand = rng.vec(nh * c * 3, 0.05);
+            // A coincident pair contributes 0 and has gradient 0.
+            hand[..3].copy_from_slice(&object[..3]);
+            let (stride, slot, weight) = (4usize, 3usize, 1.5f32);
+            let th = upload("hand", &[nh, c, 3], &hand);
+            let to = upload("obj", &[batch, c, 3], &object);
+            let go = poisoned("go", &[batch, c, 3]);
+            let gh = poisoned("gh", &[batch, c, 3]);
+            let losses = poisoned("losses", &[batch, stride]);
+            let mut plan = hopgpu::PlanBuilder::new(gpu());
+            let v: Vec<_> = [&th, &to, &go, &gh, &losses]
+                .iter()
+                .map(|t| plan.external(t))
+                .collect();
+            contact::contact_loss(
+                &mut plan,
+                batch,
+                weight,
+                contact::ContactForm::MeanSquared,
+                v[0],
+                v[1],
+                v[2],
+                v[3],
+                v[4],
+                (stride, slot),
+            )
+            .unwrap();
+            plan.build().unwrap().run(gpu()).unwrap();
+            let (got_l, got_go, got_gh) = (
+                gpu().download(&losses).unwrap(),
+                gpu().download(&go).unwrap(),
+                gpu().download(&gh).unwrap(),
+            );
+            for b in 0..batch {
+                let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+                let hb = if per_batch { b } else { 0 };
+                let (hs, os) = (
+                    f(&hand[hb * c * 3..(hb + 1) * c * 3]),
+                    f(&object[b * c * 3..(b + 1) * c * 3]),
+                );
+                let (l, g) = cpu::contact_loss_mean_squared(&hs, &os);
+                // Independent of the twin: the mean of the squared components, as torch's
+                // mse_loss takes it.
+                let m = hs
+                    .iter()
+                    .zip(&os)
+                    .map(|(h, o)| (h - o).powi(2))
+                    .sum::<f64>()
+                    / (3 * c) as f64;
+                assert!((l - m).abs() <= 1e-12 * m.max(1e-30), "{l} vs {m}");
+                let want_go: Vec<f32> = g.iter().map(|&x| (x * weight as f64) as f32).collect();
+                let want_gh: Vec<f32> = want_go.iter().map(|&x| -x).collect();
+                let r = b * c * 3..(b + 1) * c * 3;
+                let what = format!("mean squared C {c} batch {b}/{batch} per-batch {per_batch}");
+                assert_close(
+                    &format!("{what} loss"),
+                    &got_l[b * stride + slot..][..1],
+                    &[l as f32],
+                    1e-5,
+                );
+                assert_close(&format!("{what} ∂L/∂o"), &got_go[r.clone()], &want_go, 1e-5);
+                assert_close(&format!("{what} ∂L/∂h"), &got_gh[r], &want_gh, 1e-5);
+            }
+        }
+    }
+}
+
+#[test]
+fn contact_mean_squared_twin_gradient_matches_central_differences() {
+    let c = 9;
+    let mut rng = Rng::new(78);
+    let hand: Vec<f64> = rng.vec(c * 3, 0.05).iter().map(|&v| v as f64).collect();
+    let object: Vec<f64> = rng.vec(c * 3, 0.05).iter().map(|&v| v as f64).collect();
+    let (_, g) = cpu::contact_loss_mean_squared(&hand, &object);
+    let loss = |h: &[f64], o: &[f64]| cpu::contact_loss_mean_squared(h, o).0;
+    let eps = 1e-6;
+    for i in 0..c * 3 {
+        let (mut p, mut m) = (object.clone(), object.clone());
+        p[i] += eps;
+        m[i] -= eps;
+        let num_o = (loss(&hand, &p) - loss(&hand, &m)) / (2.0 * eps);
+        let (mut p, mut m) = (hand.clone(), hand.clone());
+        p[i] += eps;
+        m[i] -= eps;
+        let num_h = (loss(&p, &object) - loss(&m, &object)) / (2.0 * eps);
+        assert!((num_o - g[i]).abs() < 1e-9, "∂/∂o {i}: {num_o} vs {}", g[i]);
+        assert!(
+            (num_h + g[i]).abs() < 1e-9,
+            "∂/∂h {i}: {num_h} vs {}",
+            -g[i]
         );
     }
 }

@@ -4,6 +4,8 @@
 //     (rows = vertices), both as CSR built once on the host; no atomics.
 //   `contact_loss`: L_con = mean_c ‖h_c − o_c‖ per hypothesis b (one workgroup each), with
 //     ∂(w L_con)/∂o and ∂(w L_con)/∂h; the subgradient at h = o is 0.
+//   `contact_loss_squared`: published EC-fit's mse_loss(h, o) = (1/3C) Σ_c ‖h_c − o_c‖², the
+//     same bindings, slots and gradients (ContactForm::MeanSquared).
 
 struct GatherParams {
     rows: u32,
@@ -87,4 +89,36 @@ fn contact_loss(@builtin(workgroup_id) wg: vec3<u32>,
         workgroupBarrier();
     }
     if (lid == 0u) { losses[b * lp.stride + lp.slot] = partial[0] / f32(lp.count); }
+}
+
+@compute @workgroup_size(64)
+fn contact_loss_squared(@builtin(workgroup_id) wg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let b = wg.x;
+    let hb = b * lp.hand_per_batch;
+    let m = 3.0 * f32(lp.count);
+    let scale = 2.0 * lp.weight / m;
+    var acc = 0.0;
+    for (var c = lid; c < lp.count; c += 64u) {
+        let o = 3u * (b * lp.count + c);
+        let h = 3u * (hb * lp.count + c);
+        let d = vec3<f32>(object_points[o] - hand_points[h],
+                          object_points[o + 1u] - hand_points[h + 1u],
+                          object_points[o + 2u] - hand_points[h + 2u]);
+        acc += dot(d, d);
+        let g = d * scale;
+        grad_object[o] = g.x;
+        grad_object[o + 1u] = g.y;
+        grad_object[o + 2u] = g.z;
+        grad_hand[o] = -g.x;
+        grad_hand[o + 1u] = -g.y;
+        grad_hand[o + 2u] = -g.z;
+    }
+    partial[lid] = acc;
+    workgroupBarrier();
+    for (var s = 32u; s > 0u; s >>= 1u) {
+        if (lid < s) { partial[lid] += partial[lid + s]; }
+        workgroupBarrier();
+    }
+    if (lid == 0u) { losses[b * lp.stride + lp.slot] = partial[0] / m; }
 }

@@ -184,6 +184,7 @@ impl HandStage {
             plan,
             1,
             wt.hand_contact,
+            contact::ContactForm::MeanDistance,
             hc,
             oc,
             g_oc,

@@ -202,6 +202,7 @@ impl ObjectStage {
             plan,
             b,
             wt.contact,
+            contact::ContactForm::MeanDistance,
             x.contacts_hand,
             oc,
             g_oc,

@@ -1,6 +1,7 @@
 //! EC-fit's contact terms: a sparse linear map over 3-vectors (contact points from mesh vertices
-//! and, transposed, their gradients back onto the vertices) and the contact loss
-//! L_con = mean_c ‖h_c − o_c‖ (metres) with its gradients.
+//! and, transposed, their gradients back onto the vertices) and the contact loss with its
+//! gradients, in one of two forms ([`ContactForm`]): hopgpu's L_con = mean_c ‖h_c − o_c‖
+//! (metres, the default) or published EC-fit's `mse_loss(h, o)` = (1/3C) Σ_c ‖h_c − o_c‖² (m²).
 
 use super::{check_f32, check_numel, check_u32, grid, numel, words};
 use crate::error::{Error, Result};
@@ -22,6 +23,26 @@ const LOSS: KernelSpec = KernelSpec {
     entry: "contact_loss",
     bindings: &[U, W, W, W, R, R],
 };
+const LOSS_SQUARED: KernelSpec = KernelSpec {
+    family: "contact",
+    source: SOURCE,
+    entry: "contact_loss_squared",
+    bindings: &[U, W, W, W, R, R],
+};
+
+/// Which definition of the contact loss [`contact_loss`] computes over C contact pairs
+/// (h_c, o_c) of one hypothesis.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ContactForm {
+    /// L_con = (1/C) Σ_c ‖h_c − o_c‖, in metres (hopgpu's form, the default; see
+    /// `cpu::contact_loss`). Its subgradient at h_c = o_c is 0.
+    #[default]
+    MeanDistance,
+    /// L_con = `torch.nn.functional.mse_loss(h, o)` = the mean over all C × 3 components of
+    /// (h − o)² = (1/3C) Σ_c ‖h_c − o_c‖², in square metres: published EC-fit's contact loss
+    /// (github ZJHTerry18/ec-fit, `calculate_contact_loss`); see `cpu::contact_loss_mean_squared`.
+    MeanSquared,
+}
 
 /// A sparse [rows × cols] matrix in CSR form, applied to 3-vectors.
 #[derive(Clone, Debug, PartialEq)]
@@ -175,13 +196,14 @@ pub fn sparse_gather(
 }
 
 /// `hand` [B or 1, C, 3] and `object` [B, C, 3] contact points (metres) → per hypothesis b
-/// the unweighted L_con at `losses`[b · stride + slot] (`at` = (stride, slot)), and
-/// `grad_object`, `grad_hand` [B, C, 3] = ∂(weight · L_con)/∂o, ∂/∂h.
+/// the unweighted L_con (as defined by `form`) at `losses`[b · stride + slot] (`at` =
+/// (stride, slot)), and `grad_object`, `grad_hand` [B, C, 3] = ∂(weight · L_con)/∂o, ∂/∂h.
 #[allow(clippy::too_many_arguments)]
 pub fn contact_loss(
     plan: &mut PlanBuilder,
     batch: usize,
     weight: f32,
+    form: ContactForm,
     hand: Value,
     object: Value,
     grad_object: Value,
@@ -228,8 +250,12 @@ pub fn contact_loss(
         0,
         0,
     ]);
+    let spec = match form {
+        ContactForm::MeanDistance => &LOSS,
+        ContactForm::MeanSquared => &LOSS_SQUARED,
+    };
     plan.dispatch(
-        &LOSS,
+        spec,
         &[],
         &p,
         &[grad_object, grad_hand, losses, hand, object],
@@ -275,5 +301,15 @@ pub mod cpu {
             }
         }
         (loss, grad)
+    }
+
+    /// EC-fit's form ([`ContactForm::MeanSquared`](super::ContactForm::MeanSquared)) for one
+    /// hypothesis: (L_con = (1/3C) Σ_c ‖o_c − h_c‖², ∂L_con/∂o = 2 (o − h) / 3C); ∂/∂h is the
+    /// negative.
+    pub fn contact_loss_mean_squared(hand: &[f64], object: &[f64]) -> (f64, Vec<f64>) {
+        let m = object.len() as f64;
+        let d: Vec<f64> = object.iter().zip(hand).map(|(o, h)| o - h).collect();
+        let loss = d.iter().map(|x| x * x).sum::<f64>() / m;
+        (loss, d.iter().map(|x| 2.0 * x / m).collect())
     }
 }
