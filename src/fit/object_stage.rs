@@ -214,6 +214,7 @@ impl ObjectStage {
             plan,
             b,
             w_contact,
+            contact::ContactForm::MeanDistance,
             x.contacts_hand,
             oc,
             g_oc,
@@ -252,6 +253,7 @@ impl ObjectStage {
                 iou: wt.object_mask,
                 centroid: wt.object_centroid,
             },
+            mask_loss::MaskLossForm::Hopgpu,
             alpha,
             mask_loss::Masks {
                 target: x.target,
