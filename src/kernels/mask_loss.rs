@@ -260,7 +260,7 @@ pub fn mask_loss_batch(
     )
 }
 
-/// CPU twins (f64): (L_iou, L_c, ∂(…)/∂α) of each [`MaskLossForm`](super::MaskLossForm).
+/// CPU twins (f64): (L_iou, L_c, ∂(…)/∂α) of each [`MaskLossForm`].
 pub mod cpu {
     /// See the module docs; masks are [H × W] row-major.
     pub fn mask_loss(
