@@ -364,7 +364,7 @@ fn gpu_hand_loss_and_gradient_match_the_f64_twin_and_differences() {
     use hopgpu::fit::twin::{hand_loss, HandFixed};
     let (cfg, p, object, oc, init) = hand_fixture();
     let layer = hopgpu::hand::ManoLayer::new(gpu(), model()).unwrap();
-    let hs = HandStage::new(gpu(), &p, &cfg, &init, &object, &oc).unwrap();
+    let hs = HandStage::new(gpu(), &p, &cfg, &init, &object, &oc, &Category::Mug).unwrap();
     let (plan, g) = hs.gradient_plan(gpu(), &layer, &cfg).unwrap();
     plan.run(gpu()).unwrap();
     let mut got = Vec::new();
@@ -524,4 +524,185 @@ fn a_hand_given_as_a_binary_ply_keeps_its_own_faces() {
     }
     assert_eq!(back.hand_faces(), Some(&faces[..]));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// EC-fit's preset on a small window (the twin renders on the CPU): 3 hypotheses.
+fn small_ecfit() -> (FitConfig, Problem) {
+    let cfg = FitConfig {
+        initialisations: 3,
+        full_resolution: false,
+        render_size: 24,
+        ..FitConfig::ecfit_epic()
+    };
+    let p = Problem::new(&sample().sample, model(), &cfg).unwrap();
+    (cfg, p)
+}
+
+/// EC-fit's stage parameters off its start: rotated, moved and scaled, so every term acts.
+fn ecfit_perturbed(p: &Problem, b: usize) -> [f64; 10] {
+    let mut x = [0.0f64; 10];
+    for (k, v) in hopgpu::fit::rebase::ECFIT_START_6D.iter().enumerate() {
+        x[k] = *v as f64;
+    }
+    for k in 0..3 {
+        x[6 + k] = p.hand_centroid[k];
+    }
+    x[1] += 0.09;
+    x[5] -= 0.06;
+    x[6] += 0.003 * b as f64;
+    x[8] -= 0.002;
+    x[9] = 1.04;
+    x
+}
+
+#[test]
+fn gpu_ecfit_object_loss_and_gradient_match_the_f64_twin() {
+    use hopgpu::fit::twin::{object_loss_ecfit, CollisionRef};
+    use hopgpu::kernels::collision;
+    let (cfg, p) = small_ecfit();
+    let stage = ObjectStage::new(gpu(), &p, &cfg).unwrap();
+    let spec = collision::CollisionGrid::new(&p.hand_vertices, 0.2).unwrap();
+    let grid = collision::build(gpu(), &spec, &p.hand_vertices, &p.hand_faces, "hand").unwrap();
+    let values = gpu().download(&grid).unwrap();
+    let (templates, contacts) = stage.templates(&p.init_poses, p.hand_centroid);
+    let (nv, nc) = (p.object_vertices.len() / 3, p.object_contacts.len() / 3);
+    let b = p.batch();
+    let params: Vec<f32> = (0..b)
+        .flat_map(|i| ecfit_perturbed(&p, i).map(|x| x as f32))
+        .collect();
+    gpu().write(&stage.params, &params).unwrap();
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let mut active = [false; SLOTS];
+    for terms in [ObjectTerms::Contact, ObjectTerms::Full] {
+        let (plan, gv) = stage.gradient_plan(gpu(), &cfg, terms).unwrap();
+        plan.run(gpu()).unwrap();
+        let got = gpu().download(plan.output(gv).unwrap()).unwrap();
+        let rows = stage.read_row(gpu()).unwrap();
+        for i in 0..b {
+            let x: [f64; 10] = std::array::from_fn(|k| params[i * 10 + k] as f64);
+            let g = CollisionRef {
+                spec: &spec,
+                values: &values,
+            };
+            let (row, _, grad) = object_loss_ecfit(
+                &p,
+                &cfg,
+                terms,
+                &g,
+                &f64s(&templates[i * nv * 3..(i + 1) * nv * 3]),
+                &f64s(&contacts[i * nc * 3..(i + 1) * nc * 3]),
+                &x,
+            );
+            let want: Vec<f32> = grad.iter().map(|&v| v as f32).collect();
+            assert_close(
+                &format!("EC-fit {terms:?} gradient, hypothesis {i}"),
+                &got[i * 10..i * 10 + 10],
+                &want,
+                2e-3,
+            );
+            let n = if terms == ObjectTerms::Contact { 1 } else { 5 };
+            for (k, r) in row[..n].iter().enumerate() {
+                active[k] |= *r > 0.0;
+                let gpu_v = rows[i * SLOTS + k] as f64;
+                assert!(
+                    (gpu_v - r).abs() <= 1e-3 * r.abs().max(1e-6),
+                    "EC-fit {terms:?} loss slot {k}, hypothesis {i}: GPU {gpu_v} vs twin {r}"
+                );
+            }
+        }
+    }
+    assert!(
+        active[0] && active[1] && active[4],
+        "contact, mask and scale terms must all be active: {active:?}"
+    );
+}
+
+#[test]
+fn ecfit_twin_gradient_matches_central_differences() {
+    use hopgpu::fit::twin::{object_loss_ecfit, CollisionRef};
+    use hopgpu::kernels::collision;
+    let (cfg, p) = small_ecfit();
+    let stage = ObjectStage::new(gpu(), &p, &cfg).unwrap();
+    let spec = collision::CollisionGrid::new(&p.hand_vertices, 0.2).unwrap();
+    let grid = collision::build(gpu(), &spec, &p.hand_vertices, &p.hand_faces, "hand").unwrap();
+    let values = gpu().download(&grid).unwrap();
+    let (templates, contacts) = stage.templates(&p.init_poses, p.hand_centroid);
+    let (nv, nc) = (p.object_vertices.len() / 3, p.object_contacts.len() / 3);
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let (t, c) = (
+        f64s(&templates[nv * 3..2 * nv * 3]),
+        f64s(&contacts[nc * 3..2 * nc * 3]),
+    );
+    let g = CollisionRef {
+        spec: &spec,
+        values: &values,
+    };
+    // Only the smooth terms: the silhouette's candidacy cut makes α jump where a face enters
+    // a pixel's list (see `twin_gradient_matches_central_differences`), so the mask weights
+    // are zero here; the mask form has its own difference test in `mask_loss`.
+    let mut cfg = cfg;
+    cfg.weights.object_mask = 0.0;
+    cfg.weights.object_centroid = 0.0;
+    cfg.weights.object_penetration = 50.0;
+    let x = ecfit_perturbed(&p, 1);
+    let (_, _, grad) = object_loss_ecfit(&p, &cfg, ObjectTerms::Full, &g, &t, &c, &x);
+    let eps = 1e-5;
+    let num: Vec<f32> = (0..10)
+        .map(|k| {
+            let (mut a, mut b) = (x, x);
+            a[k] += eps;
+            b[k] -= eps;
+            let fa = object_loss_ecfit(&p, &cfg, ObjectTerms::Full, &g, &t, &c, &a).1;
+            let fb = object_loss_ecfit(&p, &cfg, ObjectTerms::Full, &g, &t, &c, &b).1;
+            ((fa - fb) / (2.0 * eps)) as f32
+        })
+        .collect();
+    let ana: Vec<f32> = grad.iter().map(|&v| v as f32).collect();
+    assert_close(
+        "EC-fit object loss: twin vs central differences",
+        &ana,
+        &num,
+        1e-3,
+    );
+}
+
+#[test]
+fn the_full_resolution_window_gives_the_whole_frames_loss_and_gradient() {
+    let cfg = FitConfig {
+        initialisations: 2,
+        ..FitConfig::ecfit_epic()
+    };
+    let s = &sample().sample;
+    let windowed = Problem::new(s, model(), &cfg).unwrap();
+    let (w, h) = (s.camera.width, s.camera.height);
+    assert!(
+        windowed.window.width * windowed.window.height < w * h / 2,
+        "the window ({}×{}) should be much smaller than the frame ({w}×{h})",
+        windowed.window.width,
+        windowed.window.height
+    );
+    let mut whole = windowed.clone();
+    whole
+        .set_window(s, &cfg, &[[0.0, 0.0, w as f32, h as f32]])
+        .unwrap();
+    assert_eq!((whole.window.width, whole.window.height), (w, h));
+    let mut results = Vec::new();
+    for p in [&windowed, &whole] {
+        let stage = ObjectStage::new(gpu(), p, &cfg).unwrap();
+        let params: Vec<f32> = (0..p.batch())
+            .flat_map(|i| ecfit_perturbed(p, i).map(|x| x as f32))
+            .collect();
+        gpu().write(&stage.params, &params).unwrap();
+        let (plan, gv) = stage.gradient_plan(gpu(), &cfg, ObjectTerms::Full).unwrap();
+        plan.run(gpu()).unwrap();
+        let grad = gpu().download(plan.output(gv).unwrap()).unwrap();
+        results.push((stage.read_row(gpu()).unwrap(), grad));
+    }
+    let ((rw, gw), (rf, gf)) = (&results[0], &results[1]);
+    assert!(
+        rw[1] > 0.0 && rw[1] < 1.0,
+        "the mask term must see the object: {rw:?}"
+    );
+    assert_close("rows: window vs whole frame", rw, rf, 1e-4);
+    assert_close("gradient: window vs whole frame", gw, gf, 1e-4);
 }

@@ -1,11 +1,15 @@
 //! Stage 3 on the GPU: the hand's MANO pose, global orientation and translation against the
 //! hand mask, the contacts (object fixed), penetration of hand vertices into the object, and
-//! ‖Θ − Θ₀‖₂ on the 45 pose angles; Adam, `steps_per_submit` steps per submit.
+//! a regulariser on the 45 pose angles; Adam, `steps_per_submit` steps per submit.
 //!
-//! Loss row ([`SLOTS`] numbers): 0 L_con (m) · 1 1 − IoU(hand) · 2 centroid (render px) ·
-//! 3 w·penetration (m) · 4 unused · 5 ‖Θ − Θ₀‖₂·w (rad).
+//! Loss row ([`SLOTS`] numbers): 0 L_con · 1 1 − IoU(hand) · 2 centroid · 3 w·penetration ·
+//! 4 w·MSE(Θ, Θ₀) · 5 w·‖Θ − Θ₀‖₂. Under [`Objective::Hopgpu`]: mean contact distance, the
+//! hand mask less what hides the hand, mean penetration depth, ‖Θ − Θ₀‖₂ (slot 4 is 0). Under
+//! [`Objective::EcFit`] (published EC-fit's `phase3_hand.py`): contact MSE, the whole hand
+//! mask with EC-fit's IoU, the SDF collision (Σρ)² against the object's grid (box × 1.01;
+//! its weight × 10 for pans, plates, saucepans and bowls), MSE(Θ, Θ₀) (slot 5 is 0).
 
-use super::config::{FitConfig, StageSchedule};
+use super::config::{FitConfig, Objective, StageSchedule};
 use super::object_stage::build_grid;
 use super::problem::Problem;
 use super::sample::ManoParams;
@@ -14,7 +18,10 @@ use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::{HandPose, ManoInputs, ManoLayer};
 use crate::kernels::contact::{self, CsrTensors};
 use crate::kernels::layout::{self, CopyDesc};
-use crate::kernels::{elementwise, mask_loss, optim, prior, sdf, sdf_grid, soft, soft_grad};
+use crate::kernels::{
+    collision, elementwise, mask_loss, optim, prior, sdf, sdf_grid, soft, soft_grad,
+};
+use crate::object::Category;
 
 /// Numbers in a loss row.
 pub const SLOTS: usize = 6;
@@ -37,7 +44,9 @@ pub struct HandStage {
     curve: Tensor,
     object_contacts: Tensor,
     object_grid: Tensor,
-    grid_spec: sdf_grid::GridSpec,
+    surface: ObjectSurface,
+    mask_form: mask_loss::MaskLossForm,
+    contact_form: contact::ContactForm,
     faces: Tensor,
     csr_start: Tensor,
     corners: Tensor,
@@ -52,9 +61,23 @@ pub struct HandStage {
     soft: soft::SoftParams,
 }
 
+/// The grid the hand's vertices are pushed out of the object with.
+enum ObjectSurface {
+    /// hopgpu: signed distances at `sdf_pitch`, mean penetration depth.
+    Penetration(sdf_grid::GridSpec),
+    /// EC-fit: its 32³ collision grid over the object's box × 1.01, and the term's weight.
+    Collision(collision::CollisionGrid, f32),
+}
+
+/// EC-fit's margin of the object's collision box in stage 3 (`forward_upd_human(…, 0.01)`).
+pub const ECFIT_OBJECT_BOX_SCALE: f32 = 0.01;
+
+/// The categories whose stage-3 collision weight EC-fit multiplies by 10.
+pub const ECFIT_HEAVY_COLLISION: [&str; 4] = ["pan", "plate", "saucepan", "bowl"];
+
 impl HandStage {
     /// `object_vertices` [V × 3] and `object_contacts` [C × 3] are the fitted object's, in
-    /// the camera frame.
+    /// the camera frame; `category` is the object's.
     pub fn new(
         gpu: &Gpu,
         p: &Problem,
@@ -62,18 +85,59 @@ impl HandStage {
         init: &ManoParams,
         object_vertices: &[f32],
         object_contacts: &[f32],
+        category: &Category,
     ) -> Result<HandStage> {
         let (w, h) = (p.window.width, p.window.height);
         let nc = object_contacts.len() / 3;
         let nv = crate::hand::model::NUM_VERTS;
-        let (start, corners) = soft::vertex_corners(&p.hand_faces, nv);
-        let (grid_spec, object_grid) = build_grid(
-            gpu,
-            object_vertices,
-            &p.object_faces,
-            cfg.sdf_pitch,
-            "object",
-        )?;
+        let faces = &p.silhouette_hand_faces;
+        let (start, corners) = soft::vertex_corners(faces, nv);
+        let ecfit = cfg.objective == Objective::EcFit;
+        let (surface, object_grid) = if ecfit {
+            let spec = collision::CollisionGrid::new(object_vertices, ECFIT_OBJECT_BOX_SCALE)?;
+            let grid = collision::build(gpu, &spec, object_vertices, &p.object_faces, "object")?;
+            let heavy = ECFIT_HEAVY_COLLISION.contains(&category.name());
+            let w = cfg.weights.hand_penetration * if heavy { 10.0 } else { 1.0 };
+            (ObjectSurface::Collision(spec, w), grid)
+        } else {
+            let (spec, grid) = build_grid(
+                gpu,
+                object_vertices,
+                &p.object_faces,
+                cfg.sdf_pitch,
+                "object",
+            )?;
+            (ObjectSurface::Penetration(spec), grid)
+        };
+        let (mask_form, contact_form) = if ecfit {
+            let sc = p.window.scale();
+            let [fw, fh] = p.frame_size.map(|x| x as f32);
+            (
+                mask_loss::MaskLossForm::EcFit {
+                    centroid_norm: fh * sc,
+                    empty_centroid: [(fh / 2.0 - p.window.y0) * sc, (fw / 2.0 - p.window.x0) * sc],
+                },
+                contact::ContactForm::MeanSquared,
+            )
+        } else {
+            (
+                mask_loss::MaskLossForm::Hopgpu,
+                contact::ContactForm::MeanDistance,
+            )
+        };
+        // EC-fit compares the whole hand mask with the silhouette (nothing hides the hand);
+        // its regulariser is the mean of the 45 squared differences.
+        let occluder = if ecfit {
+            vec![0.0; w * h]
+        } else {
+            p.hand_occluder.clone()
+        };
+        let w_reg = cfg.weights.hand_regulariser;
+        let (quad, norm) = if ecfit {
+            ([w_reg / 45.0; 45], [0.0; 45])
+        } else {
+            ([0.0; 45], [w_reg.powi(2); 45])
+        };
         let zeros = |n: &str, s: &[usize]| gpu.zeros(n, s);
         Ok(HandStage {
             orient: gpu.upload("hand.global_orient", &[1, 3], &init.global_orient)?,
@@ -96,24 +160,22 @@ impl HandStage {
             curve: zeros("hand.loss_curve", &[cfg.steps_per_submit, 1, SLOTS])?,
             object_contacts: gpu.upload("object.contacts_fitted", &[1, nc, 3], object_contacts)?,
             object_grid,
-            grid_spec,
+            surface,
+            mask_form,
+            contact_form,
             faces: gpu.upload(
                 "hand.faces",
-                &[p.hand_faces.len(), 3],
-                &sdf::face_words(&p.hand_faces, nv)?,
+                &[faces.len(), 3],
+                &sdf::face_words(faces, nv)?,
             )?,
             csr_start: gpu.upload("hand.corner_starts", &[start.len()], &start)?,
             corners: gpu.upload("hand.corners", &[corners.len()], &corners)?,
             target: gpu.upload("mask.hand", &[h, w], &p.hand_target)?,
             no_hand: zeros("mask.none", &[h, w])?,
-            occluder: gpu.upload("mask.hand_occluder", &[h, w], &p.hand_occluder)?,
+            occluder: gpu.upload("mask.hand_occluder", &[h, w], &occluder)?,
             reference: gpu.upload("hand.pose_init", &[45], &init.hand_pose)?,
-            quad: zeros("prior.quad", &[45])?,
-            norm: gpu.upload(
-                "prior.norm",
-                &[45],
-                &[cfg.weights.hand_regulariser.powi(2); 45],
-            )?,
+            quad: gpu.upload("prior.quad", &[45], &quad)?,
+            norm: gpu.upload("prior.norm", &[45], &norm)?,
             map: p.contact_map.upload(gpu, "hand.contact_map")?,
             map_t: p
                 .contact_map
@@ -165,7 +227,7 @@ impl HandStage {
                 iou: wt.hand_mask,
                 centroid: wt.hand_centroid,
             },
-            mask_loss::MaskLossForm::Hopgpu,
+            self.mask_form,
             alpha,
             masks,
             g_alpha,
@@ -184,7 +246,7 @@ impl HandStage {
             plan,
             1,
             wt.hand_contact,
-            contact::ContactForm::MeanDistance,
+            self.contact_form,
             hc,
             oc,
             g_oc,
@@ -196,18 +258,32 @@ impl HandStage {
         contact::sparse_gather(plan, 1, &self.map_t, g_hc, g_con)?;
         let g_pen = plan.temp("∂L/∂hand_vertices (penetration)", &[1, nv, 3])?;
         let grid = plan.external(&self.object_grid);
-        sdf_grid::penetration(
-            plan,
-            &self.grid_spec,
-            1,
-            grid,
-            out.vertices,
-            wt.hand_penetration,
-            g_pen,
-            losses,
-            SLOTS,
-            3,
-        )?;
+        match &self.surface {
+            ObjectSurface::Penetration(spec) => sdf_grid::penetration(
+                plan,
+                spec,
+                1,
+                grid,
+                out.vertices,
+                wt.hand_penetration,
+                g_pen,
+                losses,
+                SLOTS,
+                3,
+            )?,
+            ObjectSurface::Collision(spec, w) => collision::collision(
+                plan,
+                spec,
+                1,
+                grid,
+                out.vertices,
+                *w,
+                g_pen,
+                losses,
+                SLOTS,
+                3,
+            )?,
+        }
         let g_a = plan.temp("∂L/∂hand_vertices (partial)", &[1, nv, 3])?;
         elementwise::add(plan, g_sil, g_con, g_a)?;
         let g_v = plan.temp("∂L/∂hand_vertices", &[1, nv, 3])?;
@@ -218,7 +294,8 @@ impl HandStage {
             quad: plan.external(&self.quad),
             norm: plan.external(&self.norm),
         };
-        // The norm weights are w², so the term is w·‖Θ − Θ₀‖₂; slot 4 gets the (zero) quad.
+        // hopgpu: norm weights w², so slot 5 is w·‖Θ − Θ₀‖₂ and slot 4 (quad) is 0; EC-fit:
+        // quad weights w/45, so slot 4 is w·MSE(Θ, Θ₀) and slot 5 is 0.
         prior::param_prior(plan, 1, x.pose, &pr, g.hand_pose, losses, (SLOTS, 4))?;
         Ok([g.global_orient, g.hand_pose, g.transl])
     }
@@ -336,6 +413,10 @@ impl Params {
 /// The weighted total of a stage-3 loss row.
 pub fn total(row: &[f32], cfg: &FitConfig) -> f64 {
     let w = &cfg.weights;
-    (w.hand_contact * row[0] + w.hand_mask * row[1] + w.hand_centroid * row[2] + row[3] + row[5])
-        as f64
+    (w.hand_contact * row[0]
+        + w.hand_mask * row[1]
+        + w.hand_centroid * row[2]
+        + row[3]
+        + row[4]
+        + row[5]) as f64
 }

@@ -131,20 +131,20 @@ impl FitResult {
 
 /// Object slot names, in loss-row order.
 const OBJECT_SLOTS: [&str; 6] = [
-    "contact_m",
+    "contact",
     "object_mask_1-iou",
-    "object_centroid_px",
+    "object_centroid",
     "penetration_weighted",
     "scale_weighted",
     "unused",
 ];
 const HAND_SLOTS: [&str; 6] = [
-    "contact_m",
+    "contact",
     "hand_mask_1-iou",
-    "hand_centroid_px",
+    "hand_centroid",
     "penetration_weighted",
-    "unused",
-    "regulariser_weighted",
+    "regulariser_mse_weighted",
+    "regulariser_norm_weighted",
 ];
 
 /// Camera-frame vertices of one hypothesis's parameters (CPU, f64 twin of `rigid`).
@@ -256,13 +256,43 @@ pub fn fit(
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<FitResult> {
     let t0 = Instant::now();
-    let problem = Problem::new(sample, model, cfg)?;
-    let stage = ObjectStage::new(gpu, &problem, cfg)?;
+    let mut problem = Problem::new(sample, model, cfg)?;
+    let mut stage = ObjectStage::new(gpu, &problem, cfg)?;
+    let (centre, origin) = (problem.hand_centroid, problem.origin);
     let c1 = run_object_stage(gpu, &stage, cfg, ObjectTerms::Contact, 1, progress)?;
-    let stage1_params = gpu.download(&stage.params)?;
+    let poses1 = stage.poses(gpu, &problem.init_poses, centre, origin)?;
+    let stage1_params = params_of(&poses1, origin);
+    let mut warnings = Vec::new();
+    if cfg.full_resolution {
+        // The render window of stage 2 holds where stage 1 left every hypothesis.
+        let boxes = problem.boxes(&sample.camera, &poses1);
+        problem.set_window(sample, cfg, &boxes)?;
+        stage = ObjectStage::new(gpu, &problem, cfg)?;
+        if cfg.objective == config::Objective::Hopgpu {
+            gpu.write(&stage.params, &stage1_params)?;
+        }
+    }
+    if cfg.objective == config::Objective::EcFit {
+        stage.rebase(gpu, &poses1, centre)?;
+    }
     let t1 = Instant::now();
     let c2 = run_object_stage(gpu, &stage, cfg, ObjectTerms::Full, 2, progress)?;
-    let stage2_params = gpu.download(&stage.params)?;
+    let poses2 = stage.poses(gpu, &poses1, centre, origin)?;
+    let stage2_params = params_of(&poses2, origin);
+    if cfg.full_resolution {
+        let boxes = problem.boxes(&sample.camera, &poses2);
+        let [w, h] = problem.frame_size;
+        for (b, bx) in boxes.iter().enumerate().skip(1) {
+            if bx.iter().all(|v| v.is_finite()) && !problem.window.holds(*bx, w, h) {
+                warnings.push(format!(
+                    "initialisation {} ({}) ended stage 2 partly outside the render window: its \
+                     mask loss there saw less than the whole frame",
+                    b - 1,
+                    problem.init_names[b - 1]
+                ));
+            }
+        }
+    }
     let last = c2.total.last().cloned().unwrap_or_default();
     let best = (0..stage.batch)
         .min_by(|&a, &b| {
@@ -302,6 +332,7 @@ pub fn fit(
                 init,
                 &object_final,
                 &object_contacts,
+                &sample.object.category,
             )?;
             let c3 = run_hand_stage(gpu, &hs, &layer, cfg, progress)?;
             let params = hs.params(gpu)?;
@@ -322,11 +353,11 @@ pub fn fit(
         ),
     };
     let t3 = Instant::now();
-    let warnings = diverged(
+    warnings.extend(diverged(
         &[(1, &stage1_params), (2, &stage2_params)],
         best,
         &problem.init_names,
-    )?;
+    )?);
     if let Some(i) = hand_final.iter().position(|x| !x.is_finite()) {
         return Err(Error::Invalid(format!(
             "EC-fit stage 3 produced a non-finite hand (vertex {}): lower stage3's learning \
@@ -367,6 +398,12 @@ pub fn fit(
             (t3 - t2).as_secs_f64(),
         ],
     })
+}
+
+/// Kernel `rigid`'s parameters [B × 10] (log-scale) of each pose about `origin`: the one
+/// convention of [`FitResult`]'s parameters, whichever objective fitted them.
+fn params_of(poses: &[problem::Similarity], origin: [f32; 3]) -> Vec<f32> {
+    poses.iter().flat_map(|p| p.to_params(origin)).collect()
 }
 
 /// Warnings for initialisations whose parameters stopped being finite in a stage, or an error

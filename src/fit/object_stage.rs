@@ -1,18 +1,25 @@
 //! Stages 1 and 2 on the GPU for all initialisations at once: object rotation (6D),
-//! translation and (stage 2) log-scale, by Adam, `steps_per_submit` steps per submit.
+//! translation and (stage 2) scale, by Adam, `steps_per_submit` steps per submit.
 //!
 //! Loss row per hypothesis ([`SLOTS`] numbers, unweighted except penetration, see below):
-//! 0 L_con (m) · 1 1 − IoU · 2 centroid distance (render px) · 3 w·penetration (m) ·
-//! 4 (log s)²·w_scale · 5 unused.
+//! 0 L_con · 1 1 − IoU · 2 centroid distance · 3 w·penetration · 4 w_scale·(scale term) ·
+//! 5 unused. Under [`Objective::Hopgpu`]: mean contact distance (m), soft IoU, centroid
+//! distance in render pixels, mean penetration depth (m), (log s)², one template shared by the
+//! hypotheses, parameters carried from stage 1 into stage 2. Under [`Objective::EcFit`]
+//! (published EC-fit's): contact MSE (m²), IoU with the union clamped, centroid distance over
+//! the frame height, SDF collision (Σρ)² ([`collision`]), (s − 1)² on a linear scale, and a
+//! template per hypothesis that [`ObjectStage::rebase`] resets at the start of each stage
+//! (see [`super::rebase`]).
 
-use super::config::{FitConfig, StageSchedule};
+use super::config::{FitConfig, Objective, StageSchedule};
 use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
+use super::rebase::{Similarity, ECFIT_START_6D};
 use crate::error::Result;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::kernels::layout::{self, CopyDesc};
-use crate::kernels::rigid::RigidOptions;
+use crate::kernels::rigid::{self as rigid_kernel, RigidOptions};
 use crate::kernels::{
-    contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad,
+    collision, contact, elementwise, mask_loss, optim, prior, rigid, sdf, sdf_grid, soft, soft_grad,
 };
 
 /// Numbers per hypothesis in a loss row.
@@ -46,14 +53,33 @@ struct Inputs {
     hand_mask: Tensor,
     occlusion: Tensor,
     hand_grid: Tensor,
-    grid_spec: sdf_grid::GridSpec,
+    surface: HandSurface,
     prior_reference: Tensor,
     prior_quad: Tensor,
     prior_norm: Tensor,
     soft: soft::SoftParams,
     nv: usize,
     nc: usize,
+    objective: Objective,
+    rigid: RigidOptions,
+    mask_form: mask_loss::MaskLossForm,
+    contact_form: contact::ContactForm,
+    /// The template [V × 3] and contact points [C × 3] in the object's own frame (EC-fit's
+    /// per-hypothesis templates are posed copies of them).
+    template_host: Vec<f32>,
+    contacts_host: Vec<f32>,
 }
+
+/// The grid the object's vertices are pushed out of the hand with.
+enum HandSurface {
+    /// hopgpu: signed distances at `sdf_pitch`, mean penetration depth.
+    Penetration(sdf_grid::GridSpec),
+    /// EC-fit: its 32³ collision grid over the hand's box × 1.2.
+    Collision(collision::CollisionGrid),
+}
+
+/// EC-fit's margin of the hand's collision box in stage 2 (`forward_upd_object`'s default).
+pub const ECFIT_HAND_BOX_SCALE: f32 = 0.2;
 
 /// Values of the constant inputs inside one plan.
 struct InputValues {
@@ -143,14 +169,64 @@ impl ObjectStage {
         let nv = p.object_vertices.len() / 3;
         let nc = p.object_contacts.len() / 3;
         let (start, corners) = soft::vertex_corners(&p.object_faces, nv);
-        let (grid_spec, hand_grid) =
-            build_grid(gpu, &p.hand_vertices, &p.hand_faces, cfg.sdf_pitch, "hand")?;
+        let ecfit = cfg.objective == Objective::EcFit;
+        let (surface, hand_grid) = if ecfit {
+            let spec = collision::CollisionGrid::new(&p.hand_vertices, ECFIT_HAND_BOX_SCALE)?;
+            let grid = collision::build(gpu, &spec, &p.hand_vertices, &p.hand_faces, "hand")?;
+            (HandSurface::Collision(spec), grid)
+        } else {
+            let (spec, grid) =
+                build_grid(gpu, &p.hand_vertices, &p.hand_faces, cfg.sdf_pitch, "hand")?;
+            (HandSurface::Penetration(spec), grid)
+        };
         let (w, h) = (p.window.width, p.window.height);
         let mut quad = vec![0.0; OBJECT_PARAMS];
         quad[LOG_SCALE] = cfg.weights.scale;
+        let mut reference = vec![0.0; OBJECT_PARAMS];
+        let (rigid, mask_form, contact_form) = if ecfit {
+            // (s − 1)² on the linear scale; the centroid distance over the frame's height, an
+            // empty silhouette's centroid at the frame's centre (EC-fit's conventions).
+            reference[LOG_SCALE] = 1.0;
+            let sc = p.window.scale();
+            let [fw, fh] = p.frame_size.map(|x| x as f32);
+            (
+                RigidOptions {
+                    scale: rigid_kernel::Scale::Linear,
+                    template: rigid_kernel::Template::PerHypothesis,
+                },
+                mask_loss::MaskLossForm::EcFit {
+                    centroid_norm: fh * sc,
+                    empty_centroid: [(fh / 2.0 - p.window.y0) * sc, (fw / 2.0 - p.window.x0) * sc],
+                },
+                contact::ContactForm::MeanSquared,
+            )
+        } else {
+            (
+                RigidOptions::default(),
+                mask_loss::MaskLossForm::Hopgpu,
+                contact::ContactForm::MeanDistance,
+            )
+        };
+        let lift = |v: &[f32]| -> Vec<f32> {
+            v.chunks_exact(3)
+                .flat_map(|q| (0..3).map(move |k| q[k] + p.origin[k]))
+                .collect()
+        };
+        let (template_host, contacts_host) = (lift(&p.object_vertices), lift(&p.object_contacts));
+        let (template, contacts_object) = if ecfit {
+            (
+                gpu.zeros("object.templates", &[b, nv, 3])?,
+                gpu.zeros("object.contact_point_templates", &[b, nc, 3])?,
+            )
+        } else {
+            (
+                gpu.upload("object.template", &[nv, 3], &p.object_vertices)?,
+                gpu.upload("object.contact_points", &[nc, 3], &p.object_contacts)?,
+            )
+        };
         let inputs = Inputs {
-            template: gpu.upload("object.template", &[nv, 3], &p.object_vertices)?,
-            contacts_object: gpu.upload("object.contact_points", &[nc, 3], &p.object_contacts)?,
+            template,
+            contacts_object,
             contacts_hand: gpu.upload("hand.contact_points", &[nc, 3], &p.hand_contacts)?,
             faces: gpu.upload(
                 "object.faces",
@@ -163,15 +239,21 @@ impl ObjectStage {
             hand_mask: gpu.upload("mask.hand", &[h, w], &p.hand_target)?,
             occlusion: gpu.upload("mask.occlusion", &[h, w], &p.occlusion)?,
             hand_grid,
-            grid_spec,
-            prior_reference: gpu.zeros("prior.reference", &[OBJECT_PARAMS])?,
+            surface,
+            prior_reference: gpu.upload("prior.reference", &[OBJECT_PARAMS], &reference)?,
             prior_quad: gpu.upload("prior.quad", &[OBJECT_PARAMS], &quad)?,
             prior_norm: gpu.zeros("prior.norm", &[OBJECT_PARAMS])?,
             soft: p.soft.kernel_params(),
             nv,
             nc,
+            objective: cfg.objective,
+            rigid,
+            mask_form,
+            contact_form,
+            template_host,
+            contacts_host,
         };
-        Ok(ObjectStage {
+        let stage = ObjectStage {
             batch: b,
             params: gpu.upload("object.params", &[b, OBJECT_PARAMS], &p.init_params)?,
             moments: gpu.zeros("object.adam_moments", &[b, OBJECT_PARAMS, 2])?,
@@ -180,7 +262,65 @@ impl ObjectStage {
             row: gpu.zeros("object.losses", &[b, SLOTS])?,
             curve: gpu.zeros("object.loss_curve", &[cfg.steps_per_submit, b, SLOTS])?,
             inputs,
-        })
+        };
+        if ecfit {
+            stage.rebase(gpu, &p.init_poses, p.hand_centroid)?;
+        }
+        Ok(stage)
+    }
+
+    /// EC-fit's start of a stage: each hypothesis's template becomes its template posed by
+    /// `poses` less the hand's centroid `centre`, and its parameters EC-fit's fresh start
+    /// (6D [`ECFIT_START_6D`], translation `centre`, scale 1).
+    pub fn rebase(&self, gpu: &Gpu, poses: &[Similarity], centre: [f64; 3]) -> Result<()> {
+        let (t, c) = self.templates(poses, centre);
+        let mut params = Vec::new();
+        for _ in 0..self.batch {
+            params.extend(ECFIT_START_6D);
+            params.extend(centre.map(|x| x as f32));
+            params.push(1.0);
+        }
+        gpu.write(&self.inputs.template, &t)?;
+        gpu.write(&self.inputs.contacts_object, &c)?;
+        gpu.write(&self.params, &params)
+    }
+
+    /// The rebased templates of [`ObjectStage::rebase`]: per hypothesis, the vertices
+    /// [B × V × 3] and contact points [B × C × 3] posed by `poses`, less `centre`.
+    pub fn templates(&self, poses: &[Similarity], centre: [f64; 3]) -> (Vec<f32>, Vec<f32>) {
+        let back = Similarity::translation(centre.map(|x| -x));
+        let (mut t, mut c) = (Vec::new(), Vec::new());
+        for pose in poses.iter().take(self.batch) {
+            let to_local = pose.then(&back);
+            t.extend(to_local.apply(&self.inputs.template_host));
+            c.extend(to_local.apply(&self.inputs.contacts_host));
+        }
+        (t, c)
+    }
+
+    /// Each hypothesis's pose of the object template (object frame → camera) now: under
+    /// [`Objective::EcFit`] the stage's parameters after `poses`, the poses of its start (and
+    /// `centre` the hand's centroid it rebased on); else the parameters themselves, about
+    /// `origin`.
+    pub fn poses(
+        &self,
+        gpu: &Gpu,
+        poses: &[Similarity],
+        centre: [f64; 3],
+        origin: [f32; 3],
+    ) -> Result<Vec<Similarity>> {
+        let params = gpu.download(&self.params)?;
+        let back = Similarity::translation(centre.map(|x| -x));
+        Ok(params
+            .chunks_exact(OBJECT_PARAMS)
+            .enumerate()
+            .map(|(b, p)| match self.inputs.objective {
+                Objective::EcFit => poses[b]
+                    .then(&back)
+                    .then(&Similarity::from_params(p, [0.0; 3], false)),
+                Objective::Hopgpu => Similarity::from_params(p, origin, true),
+            })
+            .collect())
     }
 
     /// Records the loss terms and ∂L/∂params for every hypothesis; returns the gradient.
@@ -196,14 +336,7 @@ impl ObjectStage {
         let (b, nc, nv) = (self.batch, self.inputs.nc, self.inputs.nv);
         let wt = &cfg.weights;
         let oc = plan.temp("object.contact_points_posed", &[b, nc, 3])?;
-        rigid::rigid_forward(
-            plan,
-            b,
-            params,
-            x.contacts_object,
-            oc,
-            RigidOptions::default(),
-        )?;
+        rigid::rigid_forward(plan, b, params, x.contacts_object, oc, self.inputs.rigid)?;
         let g_oc = plan.temp("∂L/∂object_contacts", &[b, nc, 3])?;
         let g_hc = plan.temp("∂L/∂hand_contacts (unused)", &[b, nc, 3])?;
         let w_contact = match terms {
@@ -214,7 +347,7 @@ impl ObjectStage {
             plan,
             b,
             w_contact,
-            contact::ContactForm::MeanDistance,
+            self.inputs.contact_form,
             x.contacts_hand,
             oc,
             g_oc,
@@ -231,14 +364,14 @@ impl ObjectStage {
             g_oc,
             grad,
             false,
-            RigidOptions::default(),
+            self.inputs.rigid,
         )?;
         if terms == ObjectTerms::Contact {
             return Ok(grad);
         }
         let s = &self.inputs.soft;
         let verts = plan.temp("object.vertices_posed", &[b, nv, 3])?;
-        rigid::rigid_forward(plan, b, params, x.template, verts, RigidOptions::default())?;
+        rigid::rigid_forward(plan, b, params, x.template, verts, self.inputs.rigid)?;
         let alpha = plan.temp("object.silhouette", &[b, s.height, s.width])?;
         let fwd = soft::soft_silhouette_batch(plan, s, b, verts, x.faces, alpha)?;
         let g_alpha = plan.temp("∂L/∂silhouette", &[b, s.height, s.width])?;
@@ -253,7 +386,7 @@ impl ObjectStage {
                 iou: wt.object_mask,
                 centroid: wt.object_centroid,
             },
-            mask_loss::MaskLossForm::Hopgpu,
+            self.inputs.mask_form,
             alpha,
             mask_loss::Masks {
                 target: x.target,
@@ -267,18 +400,32 @@ impl ObjectStage {
         let g_sil = plan.temp("∂L/∂vertices (silhouette)", &[b, nv, 3])?;
         soft_grad::soft_backward_batch(plan, &fwd, x.csr_start, x.corners, g_alpha, g_sil)?;
         let g_pen = plan.temp("∂L/∂vertices (penetration)", &[b, nv, 3])?;
-        sdf_grid::penetration(
-            plan,
-            &self.inputs.grid_spec,
-            b,
-            x.hand_grid,
-            verts,
-            wt.object_penetration,
-            g_pen,
-            losses,
-            SLOTS,
-            3,
-        )?;
+        match &self.inputs.surface {
+            HandSurface::Penetration(spec) => sdf_grid::penetration(
+                plan,
+                spec,
+                b,
+                x.hand_grid,
+                verts,
+                wt.object_penetration,
+                g_pen,
+                losses,
+                SLOTS,
+                3,
+            )?,
+            HandSurface::Collision(spec) => collision::collision(
+                plan,
+                spec,
+                b,
+                x.hand_grid,
+                verts,
+                wt.object_penetration,
+                g_pen,
+                losses,
+                SLOTS,
+                3,
+            )?,
+        }
         let g_v = plan.temp("∂L/∂vertices", &[b, nv, 3])?;
         elementwise::add(plan, g_sil, g_pen, g_v)?;
         rigid::rigid_backward(
@@ -289,7 +436,7 @@ impl ObjectStage {
             g_v,
             grad,
             true,
-            RigidOptions::default(),
+            self.inputs.rigid,
         )?;
         prior::param_prior(plan, b, params, &x.prior, grad, losses, (SLOTS, 4))?;
         Ok(grad)

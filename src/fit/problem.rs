@@ -1,7 +1,9 @@
 //! Host-side preparation of a sample for the GPU stages: the render window and its camera,
 //! the masks resampled into it, contact geometry, and the object initialisations.
 
-use super::config::{ContactMode, FitConfig};
+use super::config::{ContactMode, FitConfig, Objective};
+pub use super::rebase::Similarity;
+use super::sample::Camera;
 use super::sample::{HandInit, Mask, Sample};
 use crate::error::{Error, Result};
 use crate::hand::dense::DenseHand;
@@ -193,8 +195,19 @@ pub struct Problem {
     pub hand_contacts: Vec<f32>,
     /// Dense contact vertices as a sparse map from the 778 MANO vertices ([C × 778]).
     pub contact_map: Csr,
-    /// Closed hand faces.
+    /// Closed hand faces (the signed-distance grids of the hand).
     pub hand_faces: Vec<[u32; 3]>,
+    /// The faces stage 3 draws the hand's silhouette with: the closed ones under
+    /// [`Objective::Hopgpu`]; published EC-fit's (the mesh's own, else MANO's open ones) under
+    /// [`Objective::EcFit`].
+    pub silhouette_hand_faces: Vec<[u32; 3]>,
+    /// Size (w, h) in pixels of the image the masks and the camera refer to.
+    pub frame_size: [usize; 2],
+    /// The initial hand's centroid (trimesh's, area-weighted; camera frame, metres): EC-fit's
+    /// centre of rotation.
+    pub hand_centroid: [f64; 3],
+    /// Each initialisation's pose of the object template (object frame → camera).
+    pub init_poses: Vec<Similarity>,
     /// Initial object parameters [B × 10].
     pub init_params: Vec<f32>,
     /// What each initialisation is ("x −90°", "prior 0", "random 3" …).
@@ -357,7 +370,28 @@ impl Problem {
             m
         };
         let (hm, om) = (mean(&hand_contacts), mean(&raw_contacts));
-        let origin = om.map(|x| x as f32);
+        let ecfit = cfg.objective == Objective::EcFit;
+        // EC-fit rotates about the hand's centroid, with the template in its own frame.
+        let origin = if ecfit {
+            [0.0; 3]
+        } else {
+            om.map(|x| x as f32)
+        };
+        let silhouette_hand_faces = match (ecfit, sample.hand_faces()) {
+            (false, _) => model.closed_faces(),
+            (true, Some(f)) => f.to_vec(),
+            (true, None) => model.faces.clone(),
+        };
+        let hand_centroid = super::rebase::area_centroid(&hand_vertices, &silhouette_hand_faces);
+        let flat: Vec<f32> = sample
+            .object
+            .mesh
+            .vertices
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let object_centroid = super::rebase::area_centroid(&flat, &sample.object.mesh.faces);
         let centred = |p: &[f32]| -> Vec<f32> {
             p.chunks_exact(3)
                 .flat_map(|q| (0..3).map(move |k| q[k] - origin[k]))
@@ -367,35 +401,113 @@ impl Problem {
         let rotations = initial_rotations(cfg.initialisations, &sample.pose_priors, cfg.seed);
         let mut init_params = Vec::new();
         let mut init_names = Vec::new();
+        let mut init_poses = Vec::new();
         for (name, r) in rotations {
-            // Translation: the (rotated) contact centroid, the origin, onto the hand's.
-            let d6 = rot::matrix_to_rot6d(r);
-            init_params.extend(d6.iter().map(|&x| x as f32));
-            init_params.extend(hm.iter().map(|&x| x as f32));
-            init_params.push(0.0);
+            let pose = if ecfit {
+                // EC-fit: the template rotated about its own origin, less its (unrotated)
+                // centroid, at the hand's centroid (`load_object_params`).
+                Similarity {
+                    s: 1.0,
+                    r,
+                    t: std::array::from_fn(|k| hand_centroid[k] - object_centroid[k]),
+                }
+            } else {
+                // The (rotated) contact centroid, the origin, onto the hand's.
+                let d6 = rot::matrix_to_rot6d(r);
+                let mut p = [0.0f32; OBJECT_PARAMS];
+                for k in 0..6 {
+                    p[k] = d6[k] as f32;
+                }
+                for k in 0..3 {
+                    p[6 + k] = hm[k] as f32;
+                }
+                Similarity::from_params(&p, origin, true)
+            };
+            if ecfit {
+                init_params.extend(pose.to_params(origin));
+            } else {
+                let d6 = rot::matrix_to_rot6d(r);
+                init_params.extend(d6.iter().map(|&x| x as f32));
+                init_params.extend(hm.iter().map(|&x| x as f32));
+                init_params.push(0.0);
+            }
+            init_poses.push(pose);
             init_names.push(name);
         }
-        let cam = sample.camera;
-        let flat: Vec<f32> = sample
-            .object
-            .mesh
-            .vertices
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
         let object_vertices = centred(&flat);
+        let mut problem = Problem {
+            window: Window {
+                x0: 0.0,
+                y0: 0.0,
+                w: 1.0,
+                h: 1.0,
+                width: 1,
+                height: 1,
+            },
+            soft: SoftSettings {
+                width: 1,
+                height: 1,
+                fx: 1.0,
+                fy: 1.0,
+                cx: 0.0,
+                cy: 0.0,
+                sigma_ndc2: cfg.sigma,
+                blur_radius_ndc: cfg.blur_radius(),
+                faces_per_pixel: cfg.faces_per_pixel,
+                ndc_side: None,
+            },
+            object_target: Vec::new(),
+            hand_target: Vec::new(),
+            occlusion: Vec::new(),
+            hand_occluder: Vec::new(),
+            origin,
+            object_vertices,
+            object_faces: sample.object.mesh.faces.clone(),
+            object_contacts,
+            hand_vertices,
+            hand_contacts,
+            contact_map,
+            hand_faces: model.closed_faces(),
+            silhouette_hand_faces,
+            frame_size: [sample.camera.width, sample.camera.height],
+            hand_centroid,
+            init_poses,
+            init_params,
+            init_names,
+        };
+        let boxes = problem.boxes(&sample.camera, &problem.init_poses);
+        problem.set_window(sample, cfg, &boxes)?;
+        Ok(problem)
+    }
+
+    /// The boxes (pixels of `cam`'s image) of the hand and of the object under each pose.
+    pub fn boxes(&self, cam: &Camera, poses: &[Similarity]) -> Vec<[f32; 4]> {
+        let raw: Vec<f32> = self
+            .object_vertices
+            .chunks_exact(3)
+            .flat_map(|q| (0..3).map(move |k| q[k] + self.origin[k]))
+            .collect();
+        let mut boxes = vec![project_box(cam, &self.hand_vertices)];
+        boxes.extend(poses.iter().map(|p| project_box(cam, &p.apply(&raw))));
+        boxes
+    }
+
+    /// Chooses the render window (holding `boxes` at full resolution) and resamples the masks
+    /// into it.
+    pub fn set_window(
+        &mut self,
+        sample: &Sample,
+        cfg: &FitConfig,
+        boxes: &[[f32; 4]],
+    ) -> Result<()> {
+        let cam = sample.camera;
         let window = if cfg.full_resolution {
             // The blur radius in frame pixels: farther than it, a face covers nothing.
             let blur_px =
                 (cfg.blur_radius() as f64).sqrt() * cam.width.min(cam.height) as f64 / 2.0;
-            let mut boxes = vec![project_box(&cam, &hand_vertices)];
-            for p in init_params.chunks_exact(OBJECT_PARAMS) {
-                boxes.push(project_box(&cam, &super::posed(p, &object_vertices)));
-            }
             Window::full_resolution(
                 &[&sample.object_mask, &sample.hand_mask],
-                &boxes,
+                boxes,
                 cfg.window_margin,
                 blur_px as f32 + 2.0,
             )?
@@ -431,24 +543,13 @@ impl Problem {
         let hand_occluder = (0..object_target.len())
             .map(|i| object_target[i].max(occlusion[i] * (1.0 - hand_target[i])))
             .collect();
-        Ok(Problem {
-            window,
-            soft,
-            object_target,
-            hand_target,
-            occlusion,
-            hand_occluder,
-            origin,
-            object_vertices,
-            object_faces: sample.object.mesh.faces.clone(),
-            object_contacts,
-            hand_vertices,
-            hand_contacts,
-            contact_map,
-            hand_faces: model.closed_faces(),
-            init_params,
-            init_names,
-        })
+        self.window = window;
+        self.soft = soft;
+        self.object_target = object_target;
+        self.hand_target = hand_target;
+        self.occlusion = occlusion;
+        self.hand_occluder = hand_occluder;
+        Ok(())
     }
 
     /// Hypotheses fitted at once.

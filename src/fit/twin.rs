@@ -92,6 +92,85 @@ pub fn object_loss(
     (row, total, grad)
 }
 
+/// The hand's EC-fit collision grid as the GPU built it (normalised φ per node).
+pub struct CollisionRef<'a> {
+    /// The grid's cube.
+    pub spec: &'a crate::kernels::collision::CollisionGrid,
+    /// φ at the nodes ([`crate::kernels::collision::CollisionGrid::nodes`] values).
+    pub values: &'a [f32],
+}
+
+/// One hypothesis under [`super::config::Objective::EcFit`] (published EC-fit's terms): its
+/// loss row, the weighted total and ∂total/∂params, for the hypothesis's own `template`
+/// [V × 3] and `contacts` [C × 3] (the rebased ones of `ObjectStage::templates`) and
+/// parameters with a linear scale.
+pub fn object_loss_ecfit(
+    p: &Problem,
+    cfg: &FitConfig,
+    terms: ObjectTerms,
+    grid: &CollisionRef,
+    template: &[f64],
+    contacts: &[f64],
+    params: &[f64; OBJECT_PARAMS],
+) -> ([f64; SLOTS], f64, [f64; OBJECT_PARAMS]) {
+    use crate::kernels::collision;
+    let w = &cfg.weights;
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let mut row = [0.0; SLOTS];
+    let w_con = match terms {
+        ObjectTerms::Contact => w.stage1_contact,
+        ObjectTerms::Full => w.contact,
+    } as f64;
+    let oc = rigid::cpu::rigid_forward(params, contacts, Scale::Linear);
+    let (lc, g_oc) = contact::cpu::contact_loss_mean_squared(&f(&p.hand_contacts), &oc);
+    row[0] = lc;
+    let g_oc: Vec<f64> = g_oc.iter().map(|g| g * w_con).collect();
+    let mut grad = rigid::cpu::rigid_backward(params, contacts, &g_oc, Scale::Linear);
+    if terms == ObjectTerms::Contact {
+        return (row, w_con * lc, grad);
+    }
+    let verts = rigid::cpu::rigid_forward(params, template, Scale::Linear);
+    let v32: Vec<f32> = verts.iter().map(|&x| x as f32).collect();
+    let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.object_faces, None);
+    let (wi, wc) = (w.object_mask as f64, w.object_centroid as f64);
+    let sc = p.window.scale() as f64;
+    let [fw, fh] = p.frame_size.map(|x| x as f64);
+    let (li, lcen, g_alpha) = mask_loss::cpu::mask_loss_ec_fit(
+        p.soft.width,
+        (wi, wc),
+        fh * sc,
+        [
+            (fh / 2.0 - p.window.y0 as f64) * sc,
+            (fw / 2.0 - p.window.x0 as f64) * sc,
+        ],
+        &alpha,
+        &p.object_target,
+        &p.hand_target,
+        &p.occlusion,
+    );
+    row[1] = li;
+    row[2] = lcen;
+    let ga32: Vec<f32> = g_alpha.iter().map(|&x| x as f32).collect();
+    let (_, g_sil) = soft_silhouette(&p.soft, &v32, &p.object_faces, Some(&ga32));
+    let (col, g_col) =
+        collision::cpu::collision(grid.spec, grid.values, &verts, w.object_penetration as f64);
+    row[3] = col;
+    let g_v: Vec<f64> = g_sil.iter().zip(&g_col).map(|(a, b)| a + b).collect();
+    let g_rest = rigid::cpu::rigid_backward(params, template, &g_v, Scale::Linear);
+    let mut quad = [0.0; OBJECT_PARAMS];
+    quad[LOG_SCALE] = w.scale as f64;
+    let mut reference = [0.0; OBJECT_PARAMS];
+    reference[LOG_SCALE] = 1.0;
+    let zero = [0.0; OBJECT_PARAMS];
+    let (lq, _, g_prior) = prior::cpu::param_prior(params, &reference, &quad, &zero);
+    row[4] = lq;
+    for k in 0..OBJECT_PARAMS {
+        grad[k] += g_rest[k] + g_prior[k];
+    }
+    let total = w_con * row[0] + wi * row[1] + wc * row[2] + row[3] + row[4];
+    (row, total, grad)
+}
+
 /// The fixed inputs of the stage-3 twin: the fitted object's contact points [C × 3] (camera
 /// frame) and its signed-distance grid.
 pub struct HandFixed<'a> {
