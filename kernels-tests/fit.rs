@@ -387,6 +387,7 @@ fn gpu_hand_loss_and_gradient_match_the_f64_twin_and_differences() {
         pose_init: &init.hand_pose,
         betas: &init.betas,
         flat_hand_mean: init.flat_hand_mean,
+        collision: None,
     };
     let x: [f64; 51] = std::array::from_fn(|i| match i {
         0..=2 => init.global_orient[i] as f64,
@@ -705,4 +706,84 @@ fn the_full_resolution_window_gives_the_whole_frames_loss_and_gradient() {
     );
     assert_close("rows: window vs whole frame", rw, rf, 1e-4);
     assert_close("gradient: window vs whole frame", gw, gf, 1e-4);
+}
+
+#[test]
+fn gpu_ecfit_hand_loss_and_gradient_match_the_f64_twin() {
+    use hopgpu::fit::hand_stage::HandStage;
+    use hopgpu::fit::twin::{hand_loss, CollisionRef, HandFixed};
+    use hopgpu::kernels::collision;
+    let (_, _, object, oc, init) = hand_fixture();
+    let (cfg, p) = small_ecfit();
+    let layer = hopgpu::hand::ManoLayer::new(gpu(), model()).unwrap();
+    // A bowl: EC-fit's stage-3 collision weight × 10.
+    let hs = HandStage::new(gpu(), &p, &cfg, &init, &object, &oc, &Category::Bowl).unwrap();
+    let (plan, g) = hs.gradient_plan(gpu(), &layer, &cfg).unwrap();
+    plan.run(gpu()).unwrap();
+    let mut got = Vec::new();
+    for v in g {
+        got.extend(gpu().download(plan.output(v).unwrap()).unwrap());
+    }
+    let row = hs.read_row(gpu()).unwrap();
+    let spec = collision::CollisionGrid::new(&object, 0.01).unwrap();
+    let grid = collision::build(gpu(), &spec, &object, &p.object_faces, "object").unwrap();
+    let values = gpu().download(&grid).unwrap();
+    let (gspec, ggrid) =
+        build_grid(gpu(), &object, &p.object_faces, cfg.sdf_pitch, "object").unwrap();
+    let gvalues = gpu().download(&ggrid).unwrap();
+    let mut pose0 = init.hand_pose.clone();
+    pose0[7] -= 0.08;
+    let fixed = HandFixed {
+        object_contacts: &oc,
+        grid: GridRef {
+            spec: &gspec,
+            values: &gvalues,
+        },
+        pose_init: &init.hand_pose,
+        betas: &init.betas,
+        flat_hand_mean: init.flat_hand_mean,
+        collision: Some((
+            CollisionRef {
+                spec: &spec,
+                values: &values,
+            },
+            10.0 * cfg.weights.hand_penetration as f64,
+        )),
+    };
+    let x: [f64; 51] = std::array::from_fn(|i| match i {
+        0..=2 => init.global_orient[i] as f64,
+        3..=47 => init.hand_pose[i - 3] as f64,
+        _ => init.transl[i - 48] as f64,
+    });
+    let (want_row, _, want) = hand_loss(&p, &cfg, model(), &fixed, &x).unwrap();
+    let want32: Vec<f32> = want.iter().map(|&v| v as f32).collect();
+    assert_close("EC-fit stage-3 gradient, GPU vs twin", &got, &want32, 2e-3);
+    for k in [0usize, 1, 3, 4, 5] {
+        let (a, b) = (row[k] as f64, want_row[k]);
+        assert!(
+            (a - b).abs() <= 1e-3 * b.abs().max(1e-6),
+            "EC-fit stage-3 loss slot {k}: GPU {a} vs twin {b}"
+        );
+    }
+    assert!(
+        row[0] > 0.0 && row[1] > 0.0,
+        "contact and mask terms active: {row:?}"
+    );
+    assert_eq!(
+        row[5], 0.0,
+        "EC-fit's regulariser is the MSE (slot 4), not the norm"
+    );
+    // Θ₀ moved: the MSE regulariser's gradient is w·2(Θ − Θ₀)/45 on the moved angle.
+    let fixed = HandFixed {
+        pose_init: &pose0,
+        ..fixed
+    };
+    let (r2, _, g2) = hand_loss(&p, &cfg, model(), &fixed, &x).unwrap();
+    let w = cfg.weights.hand_regulariser as f64;
+    assert!(
+        (r2[4] - w * 0.08f64.powi(2) / 45.0).abs() < 1e-9,
+        "{}",
+        r2[4]
+    );
+    assert!((g2[3 + 7] - want[3 + 7] - w * 2.0 * 0.08 / 45.0).abs() < 1e-6);
 }

@@ -2,7 +2,7 @@
 //! twins: what the GPU stages must compute (checked in `kernels-tests/fit.rs`, and by central
 //! differences there).
 
-use super::config::FitConfig;
+use super::config::{FitConfig, Objective};
 use super::object_stage::{ObjectTerms, SLOTS};
 use super::problem::{Problem, LOG_SCALE, OBJECT_PARAMS};
 use crate::kernels::rigid::Scale;
@@ -184,6 +184,9 @@ pub struct HandFixed<'a> {
     pub betas: &'a [f32],
     /// Whether the pose is relative to a flat hand ([`crate::fit::ManoParams::flat_hand_mean`]).
     pub flat_hand_mean: bool,
+    /// Under [`Objective::EcFit`]: the object's collision grid and the term's weight (EC-fit's
+    /// × 10 for some categories applied); `None` under [`Objective::Hopgpu`].
+    pub collision: Option<(CollisionRef<'a>, f64)>,
 }
 
 /// Stage 3 for one hand: its loss row (the GPU's layout, see `hand_stage`), the weighted total,
@@ -213,32 +216,61 @@ pub fn hand_loss(
     let verts = fwd.vertices;
     let v32: Vec<f32> = verts.iter().map(|&v| v as f32).collect();
     let mut row = [0.0; SLOTS];
-    let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.hand_faces, None);
+    let ecfit = cfg.objective == Objective::EcFit;
+    let faces = &p.silhouette_hand_faces;
+    let (alpha, _) = soft_silhouette(&p.soft, &v32, faces, None);
     let none = vec![0.0f32; alpha.len()];
     let (wi, wc) = (w.hand_mask as f64, w.hand_centroid as f64);
-    let (li, lc, g_alpha) = weighted_mask_loss(
-        p.soft.width,
-        (wi, wc),
-        &alpha,
-        &p.hand_target,
-        &none,
-        &p.hand_occluder,
-    );
+    let (li, lc, g_alpha) = if ecfit {
+        let sc = p.window.scale() as f64;
+        let [fw, fh] = p.frame_size.map(|x| x as f64);
+        mask_loss::cpu::mask_loss_ec_fit(
+            p.soft.width,
+            (wi, wc),
+            fh * sc,
+            [
+                (fh / 2.0 - p.window.y0 as f64) * sc,
+                (fw / 2.0 - p.window.x0 as f64) * sc,
+            ],
+            &alpha,
+            &p.hand_target,
+            &none,
+            &none,
+        )
+    } else {
+        weighted_mask_loss(
+            p.soft.width,
+            (wi, wc),
+            &alpha,
+            &p.hand_target,
+            &none,
+            &p.hand_occluder,
+        )
+    };
     row[1] = li;
     row[2] = lc;
     let ga32: Vec<f32> = g_alpha.iter().map(|&g| g as f32).collect();
-    let (_, g_sil) = soft_silhouette(&p.soft, &v32, &p.hand_faces, Some(&ga32));
+    let (_, g_sil) = soft_silhouette(&p.soft, &v32, faces, Some(&ga32));
     let hc = contact::cpu::sparse_gather(&p.contact_map, &verts);
-    let (lcon, g_o) = contact::cpu::contact_loss(&hc, &f(fixed.object_contacts));
+    let (lcon, g_o) = if ecfit {
+        contact::cpu::contact_loss_mean_squared(&hc, &f(fixed.object_contacts))
+    } else {
+        contact::cpu::contact_loss(&hc, &f(fixed.object_contacts))
+    };
     row[0] = lcon;
     let g_h: Vec<f64> = g_o.iter().map(|g| -g * w.hand_contact as f64).collect();
     let g_con = contact::cpu::sparse_gather(&p.contact_map.transpose(), &g_h);
-    let (pen, g_pen) = sdf_grid::cpu::penetration(
-        fixed.grid.spec,
-        fixed.grid.values,
-        &verts,
-        w.hand_penetration as f64,
-    );
+    let (pen, g_pen) = match (&fixed.collision, ecfit) {
+        (Some((grid, weight)), true) => {
+            crate::kernels::collision::cpu::collision(grid.spec, grid.values, &verts, *weight)
+        }
+        _ => sdf_grid::cpu::penetration(
+            fixed.grid.spec,
+            fixed.grid.values,
+            &verts,
+            w.hand_penetration as f64,
+        ),
+    };
     row[3] = pen;
     let g_v: Vec<f64> = (0..verts.len())
         .map(|i| g_sil[i] + g_con[i] + g_pen[i])
@@ -254,12 +286,18 @@ pub fn hand_loss(
         &g_v,
         None,
     )?;
-    let wr2 = (w.hand_regulariser as f64).powi(2);
-    let (_, ln, g_reg) = prior::cpu::param_prior(pose, &f(fixed.pose_init), &[0.0; 45], &[wr2; 45]);
+    let wr = w.hand_regulariser as f64;
+    let (quad, norm) = if ecfit {
+        ([wr / 45.0; 45], [0.0; 45])
+    } else {
+        ([0.0; 45], [wr * wr; 45])
+    };
+    let (lq, ln, g_reg) = prior::cpu::param_prior(pose, &f(fixed.pose_init), &quad, &norm);
+    row[4] = lq;
     row[5] = ln;
     let mut grad = g.global_orient.clone();
     grad.extend(g.hand_pose.iter().zip(&g_reg).map(|(a, b)| a + b));
     grad.extend(g.transl);
-    let total = w.hand_contact as f64 * lcon + wi * li + wc * lc + pen + ln;
+    let total = w.hand_contact as f64 * lcon + wi * li + wc * lc + pen + lq + ln;
     Ok((row, total, grad))
 }
