@@ -22,8 +22,10 @@
 //! * `masks`: PNGs (any channel layout; a pixel is set when its luma is ≥ 128), all the same
 //!   size; `occlusion` is optional (pixels excluded from the object's mask loss).
 //! * `hand`: MANO axis-angle parameters (e.g. WiLoR's, converted), or `"mesh": "hand.obj"` /
-//!   `.ply` — a posed 778-vertex hand in the camera frame (then stage 3 is skipped: it
-//!   optimises MANO parameters).
+//!   `.ply` — a posed 778-vertex hand in the camera frame, with its own faces — or both: the
+//!   mesh for stages 1 and 2, the parameters (the ones the mesh was made from) for stage 3,
+//!   as published EC-fit uses WiLoR's outputs. A mesh alone skips stage 3 (it optimises MANO
+//!   parameters). Published EC-fit's own folder layout is read by [`super::ecfit`].
 //! * `object`: a `category` and either `degrees_of_scale` (a JSON file, see
 //!   `object::scale`) applied to the procedural template, `template` (an OBJ in metres,
 //!   object frame), or neither (the procedural template as is).
