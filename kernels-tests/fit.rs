@@ -545,9 +545,7 @@ fn ecfit_perturbed(p: &Problem, b: usize) -> [f64; 10] {
     for (k, v) in hopgpu::fit::rebase::ECFIT_START_6D.iter().enumerate() {
         x[k] = *v as f64;
     }
-    for k in 0..3 {
-        x[6 + k] = p.hand_centroid[k];
-    }
+    x[6..9].copy_from_slice(&p.hand_centroid);
     x[1] += 0.09;
     x[5] -= 0.06;
     x[6] += 0.003 * b as f64;

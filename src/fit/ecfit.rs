@@ -241,7 +241,7 @@ pub fn load(dir: impl AsRef<Path>, category: Option<Category>) -> Result<EcfitFo
     })?;
     let bad_pkl = |m: String| Error::format(pkl.display().to_string(), m);
     let [iw, ih] = w.img_size;
-    let whole = |v: f32| v.is_finite() && v >= 1.0 && v <= 8192.0 && v.fract() == 0.0;
+    let whole = |v: f32| (1.0..=8192.0).contains(&v) && v.fract() == 0.0;
     if !(whole(iw) && whole(ih)) {
         return Err(bad_pkl(format!(
             "{side_name}.img_size = {:?} is not a frame size in whole pixels",
