@@ -221,7 +221,7 @@ pub struct Sample {
     pub pose_priors: Vec<[f32; 9]>,
     /// The dense-to-MANO vertex table of the contacts' `sparse` mode (published EC-fit's
     /// `sparse_dense_mapping.json`, this side's `dense2sparse`; 3106 MANO ids), when the user
-    /// gives it; `None` uses [`crate::hand::dense::sparse_rule`].
+    /// gives it; `None` uses the rule of [`crate::hand::dense::DenseHand::dense_to_sparse`].
     pub dense_to_sparse: Option<Vec<u32>>,
 }
 

@@ -4,17 +4,17 @@
 //!
 //! | key | shape | meaning |
 //! | --- | --- | --- |
-//! | `rot` | [3, 3] | global orientation as a rotation matrix |
-//! | `hand_params_original` | [45] | MANO hand pose, axis-angle per joint (flat mean) |
-//! | `hand_params` | [45] | the same after WiLoR's own processing (not used by EC-fit) |
-//! | `betas` | [10] | MANO shape |
-//! | `pred_cam_t` | [3] | translation, camera frame, metres |
-//! | `focal_length` | [] | focal length scaled to the frame (pixels) |
-//! | `img_size` | [2] | the frame's width, height (pixels) |
-//! | `box_center` | [2] | WiLoR's hand box centre (pixels) |
-//! | `box_size` | [] | its side (pixels) |
-//! | `vertices` | [778, 3] | WiLoR's posed MANO vertices |
-//! | `kps` | [21, 3] | keypoints |
+//! | `rot` | `[3, 3]` | global orientation as a rotation matrix |
+//! | `hand_params_original` | `[45]` | MANO hand pose, axis-angle per joint (flat mean) |
+//! | `hand_params` | `[45]` | the same after WiLoR's own processing (not used by EC-fit) |
+//! | `betas` | `[10]` | MANO shape |
+//! | `pred_cam_t` | `[3]` | translation, camera frame, metres |
+//! | `focal_length` | `[]` | focal length scaled to the frame (pixels) |
+//! | `img_size` | `[2]` | the frame's width, height (pixels) |
+//! | `box_center` | `[2]` | WiLoR's hand box centre (pixels) |
+//! | `box_size` | `[]` | its side (pixels) |
+//! | `vertices` | `[778, 3]` | WiLoR's posed MANO vertices |
+//! | `kps` | `[21, 3]` | keypoints |
 //!
 //! [`WilorHand::mano_params`] turns a side into MANO parameters exactly as EC-fit's
 //! `load_hand_params` does: `global_orient` = the rotation vector of `rot`, with its y and z
@@ -36,7 +36,7 @@ pub struct WilorHand {
     pub rot: [f32; 9],
     /// `hand_params_original`: 15 joints × axis-angle (radians).
     pub hand_pose: Vec<f32>,
-    /// MANO shape coefficients [10].
+    /// MANO shape coefficients \[10\].
     pub betas: Vec<f32>,
     /// `pred_cam_t`: translation, camera frame, metres.
     pub pred_cam_t: [f32; 3],
