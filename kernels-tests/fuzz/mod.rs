@@ -20,6 +20,7 @@
 
 #![allow(dead_code)]
 
+pub mod ecfit;
 pub mod eval;
 pub mod image;
 pub mod mutate;
@@ -151,6 +152,7 @@ pub fn targets() -> Vec<&'static Target> {
         &readers::PLY,
         &readers::PICO,
         &readers::WILOR_OUTPUT,
+        &ecfit::ECFIT_FOLDER,
     ]
 }
 

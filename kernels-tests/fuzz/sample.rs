@@ -17,7 +17,7 @@ use hopgpu::object::{Category, Template};
 use serde_json::{json, Value};
 
 /// A tetrahedron-like closed box as the object (8 vertices, 12 faces).
-fn small_template() -> Template {
+pub fn small_template() -> Template {
     let v: Vec<[f32; 3]> = (0..8)
         .map(|i| {
             [

@@ -144,6 +144,11 @@ fn fuzz_wilor_output() {
 }
 
 #[test]
+fn fuzz_ecfit_folder() {
+    bounded("ecfit_folder");
+}
+
+#[test]
 fn fuzz_every_target_has_a_test() {
     let src = include_str!("tests.rs");
     for t in targets() {

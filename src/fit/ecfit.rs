@@ -241,10 +241,11 @@ pub fn load(dir: impl AsRef<Path>, category: Option<Category>) -> Result<EcfitFo
     })?;
     let bad_pkl = |m: String| Error::format(pkl.display().to_string(), m);
     let [iw, ih] = w.img_size;
-    let whole = |v: f32| (1.0..=8192.0).contains(&v) && v.fract() == 0.0;
+    // Twice the frame is rendered: 4096 keeps the masks within 8192² (256 MiB each).
+    let whole = |v: f32| (1.0..=4096.0).contains(&v) && v.fract() == 0.0;
     if !(whole(iw) && whole(ih)) {
         return Err(bad_pkl(format!(
-            "{side_name}.img_size = {:?} is not a frame size in whole pixels",
+            "{side_name}.img_size = {:?} is not a frame size in whole pixels (1 to 4096)",
             w.img_size
         )));
     }
