@@ -313,8 +313,24 @@ fn short_fit_aligns_the_object_and_writes_its_outputs() {
         "overlay_before.png",
         "overlay_after.png",
         "comparison.png",
+        "transform_phase1.json",
+        "transform_phase2.json",
     ] {
         assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    // EC-fit's transform takes the template to the written object.
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("transform_phase2.json")).unwrap())
+            .unwrap();
+    let m = |i: usize, k: usize| t["transform"][i][k].as_f64().unwrap();
+    let v = s.sample.object.mesh.vertices[5];
+    for i in 0..3 {
+        let want = (0..3).map(|k| m(i, k) * v[k] as f64).sum::<f64>() + m(i, 3);
+        let got = r.object_final[5 * 3 + i] as f64;
+        assert!(
+            (want - got).abs() < 1e-5,
+            "transform row {i}: {want} vs {got}"
+        );
     }
     let curves: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("curves.json")).unwrap()).unwrap();

@@ -270,6 +270,25 @@ fn load(a: &Args, input: &Input) -> hopgpu::Result<(Sample, ManoModel, Vec<Strin
             HandInit::Mesh(_) => {}
         }
     }
+    // A hand given only as a mesh gets MANO parameters fitted to it, for stage 3.
+    if let HandInit::Mesh(m) = &mut sample.hand {
+        if m.mano.is_none() && (!model.synthetic || a.synthetic_mano) {
+            let f = hopgpu::hand::fit_mesh::fit_mano_to_mesh(&model, &m.vertices)?;
+            notes.push(format!(
+                "MANO fitted to the hand mesh for stage 3: {:.2} mm RMS, {:.2} mm at most",
+                f.rms_m * 1e3,
+                f.max_m * 1e3
+            ));
+            if f.rms_m > 0.005 {
+                notes.push(
+                    "the hand mesh is more than 5 mm RMS from any MANO hand: is it MANO's \
+                     topology, and the model's side?"
+                        .into(),
+                );
+            }
+            m.mano = Some(f.params);
+        }
+    }
     if let Some(p) = &a.sparse_dense_map {
         sample.dense_to_sparse = Some(hopgpu::hand::dense::load_dense_to_sparse(p, sample.side)?);
     }

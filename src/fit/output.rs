@@ -16,7 +16,8 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
 }
 
 /// Writes `params.json` (with `figures`), `curves.json`, `hand.obj`, `object.obj`,
-/// `hand_initial.obj`, `object_initial.obj`, `object_stage1.obj`, `overlay_before.png`,
+/// `hand_initial.obj`, `object_initial.obj`, `object_stage1.obj`, `transform_phase1.json` and
+/// `transform_phase2.json` (published EC-fit's object transforms), `overlay_before.png`,
 /// `overlay_after.png` and `comparison.png` (image | before | after) into `dir`.
 pub fn write(
     dir: &Path,
@@ -75,6 +76,27 @@ pub fn write(
         "figures": figures,
     });
     write_json(&dir.join("params.json"), &params)?;
+    // Published EC-fit's `transform_phase{1,2}.json`: the 4 × 4 matrix taking the object
+    // template (its own frame) to the camera. EC-fit's leaves stage 2's scale out; this one
+    // holds s·R, so that it reproduces `object.obj`.
+    let p1 = &r.stage1_params[r.best * super::OBJECT_PARAMS..(r.best + 1) * super::OBJECT_PARAMS];
+    let s1 = super::rebase::Similarity::from_params(p1, r.origin, true);
+    let s2 = super::rebase::Similarity {
+        s: r.scale as f64,
+        r: r.rotation.map(|x| x as f64),
+        t: r.translation.map(|x| x as f64),
+    };
+    for (name, m) in [("transform_phase1.json", s1), ("transform_phase2.json", s2)] {
+        let rows: Vec<Vec<f64>> = (0..4)
+            .map(|i| match i {
+                3 => vec![0.0, 0.0, 0.0, 1.0],
+                _ => (0..4)
+                    .map(|k| if k < 3 { m.s * m.r[i * 3 + k] } else { m.t[i] })
+                    .collect(),
+            })
+            .collect();
+        write_json(&dir.join(name), &serde_json::json!({ "transform": rows }))?;
+    }
     let curves = serde_json::json!({
         "stage1": r.curves[0],
         "stage2": r.curves[1],

@@ -2,6 +2,7 @@
 //! conventions, the dense 3106-vertex hand, and the synthetic stand-in hand.
 
 pub mod dense;
+pub mod fit_mesh;
 pub mod mano;
 pub mod mano_pickle;
 pub mod model;
