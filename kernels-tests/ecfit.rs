@@ -204,3 +204,83 @@ fn a_broken_ecfit_folder_is_an_error_naming_the_file() {
         let _ = std::fs::remove_dir_all(d.parent().unwrap());
     }
 }
+
+/// EC-fit folders through the dataset runner and the GPU fit: every figure lands in the
+/// summary, a broken folder fails alone, and a second run skips what is done.
+#[test]
+fn ecfit_folders_run_as_a_dataset_with_figures_resume_and_failure_isolation() {
+    use hopgpu::fit::dataset::{self, Dataset, RunOptions, Status};
+    use hopgpu::fit::{self, FitConfig};
+    let a = folder("dataset-a");
+    let root = a.parent().unwrap().to_path_buf();
+    // A second folder beside it, without its object mesh.
+    let b = root.join("P00_00_300_400_left_mug");
+    std::fs::create_dir_all(&b).unwrap();
+    for e in std::fs::read_dir(&a).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, b.join(p.file_name().unwrap())).unwrap();
+    }
+    std::fs::remove_file(b.join("object.obj")).unwrap();
+    let out = root.join("out");
+    let cfg = FitConfig {
+        initialisations: 2,
+        render_size: 24,
+        ..FitConfig::hopgpu_tuned()
+    };
+    let mut cfg = cfg;
+    cfg.stage1.steps = 4;
+    cfg.stage2.steps = 4;
+    cfg.stage3.steps = 0;
+    cfg.steps_per_submit = 4;
+    let model = synthetic_hand(Side::Left);
+    let data = Dataset::discover(&root).unwrap();
+    assert_eq!(data.len(), 2);
+    let mut fitted = 0;
+    let mut run = |rerun: bool, fitted: &mut usize| {
+        data.run(
+            &out,
+            &RunOptions { rerun },
+            |entry, dir| {
+                *fitted += 1;
+                let f = ecfit::load(&entry.dir, None)?;
+                let r = fit::fit(crate::common::gpu(), &f.sample, &model, &cfg, &mut |_| {})?;
+                let faces = f.sample.hand_faces().unwrap().to_vec();
+                let figs = fit::figures::compute(&f.sample, &r, &faces);
+                fit::output::write(dir, &f.sample, &r, &faces, &figs)?;
+                Ok(dataset::Figures::new()
+                    .with("object_iou", figs.object_iou)
+                    .with("hand_iou", figs.hand_iou))
+            },
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    let s = run(false, &mut fitted);
+    assert_eq!(fitted, 2);
+    assert_eq!((s.count(Status::Done), s.count(Status::Failed)), (1, 1));
+    let failed = s
+        .samples
+        .iter()
+        .find(|r| r.status == Status::Failed)
+        .unwrap();
+    assert!(failed.error.as_deref().unwrap_or("").contains("object.obj"));
+    assert!(out.join(&failed.name).join("error.txt").is_file());
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains("object_iou"), "{csv}");
+    let done = s.samples.iter().find(|r| r.status == Status::Done).unwrap();
+    let iou = done.figures.as_ref().unwrap().get("object_iou").unwrap();
+    assert!((0.0..=1.0).contains(&iou), "{iou}");
+    for f in [
+        "params.json",
+        "comparison.png",
+        "object_initial.obj",
+        "done.json",
+    ] {
+        assert!(out.join(&done.name).join(f).is_file(), "{f} missing");
+    }
+    // Again: the done folder is skipped, the broken one tried (and failing) again.
+    let s = run(false, &mut fitted);
+    assert_eq!(fitted, 3);
+    assert_eq!((s.count(Status::Skipped), s.count(Status::Failed)), (1, 1));
+    let _ = std::fs::remove_dir_all(&root);
+}
