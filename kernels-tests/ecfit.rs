@@ -222,12 +222,11 @@ fn ecfit_folders_run_as_a_dataset_with_figures_resume_and_failure_isolation() {
     }
     std::fs::remove_file(b.join("object.obj")).unwrap();
     let out = root.join("out");
-    let cfg = FitConfig {
+    let mut cfg = FitConfig {
         initialisations: 2,
         render_size: 24,
         ..FitConfig::hopgpu_tuned()
     };
-    let mut cfg = cfg;
     cfg.stage1.steps = 4;
     cfg.stage2.steps = 4;
     cfg.stage3.steps = 0;
@@ -236,7 +235,7 @@ fn ecfit_folders_run_as_a_dataset_with_figures_resume_and_failure_isolation() {
     let data = Dataset::discover(&root).unwrap();
     assert_eq!(data.len(), 2);
     let mut fitted = 0;
-    let mut run = |rerun: bool, fitted: &mut usize| {
+    let run = |rerun: bool, fitted: &mut usize| {
         data.run(
             &out,
             &RunOptions { rerun },
