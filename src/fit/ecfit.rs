@@ -14,7 +14,9 @@
 //!
 //! * **Side and category** come from the folder's name, as EC-fit takes them: left when the
 //!   name contains `left`, else right; the category is the sixth `_`-separated field (after a
-//!   trailing `.mp4`, which EPIC-Contact's clip folders carry, is removed).
+//!   trailing `.mp4`, which EPIC-Contact's clip folders carry, is removed — EC-fit cuts the
+//!   last four characters whatever they are, which on a folder without `.mp4` such as its own
+//!   examples' yields `sauc` for `saucepan`; here the category is the name's).
 //! * **Camera**: f = `focal_length` for both axes, principal point = `img_size` itself (not
 //!   half of it), and an image of 2 × `img_size` pixels: EC-fit renders 912×512 for a 456×256
 //!   frame, with the principal point at its centre. The masks are brought to that size.

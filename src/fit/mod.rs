@@ -13,6 +13,12 @@
 //! * **Stage 3 — hand refinement**: MANO pose, global orientation and translation against the
 //!   hand mask, ‖Θ − Θ₀‖₂, the penetration of hand vertices into the object and L_con.
 //!
+//! These are the terms of [`config::Objective::Hopgpu`] (preset `hopgpu-tuned`); the default
+//! preset `ecfit-epic` uses published EC-fit's definitions instead ([`config::Objective::EcFit`]:
+//! contact MSE, its IoU and centroid distance over the frame height, the SDF collision (Σρ)²,
+//! (s − 1)² on a linear scale, MSE(θ, θ₀), each stage's rotation restarted about the hand's
+//! centroid — see [`config`], [`rebase`] and `ARCHITECTURE.md`).
+//!
 //! Everything runs on the GPU: each submit records `steps_per_submit` steps (forward, backward,
 //! Adam) for all initialisations; the losses are read back once per submit, for the curves and
 //! the progress report. Masks are compared in a render window around the masks (see
