@@ -16,26 +16,9 @@ fn here(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// A binary little-endian PLY as trimesh writes WiLoR's `{side}_hand_posed_mesh.ply`.
+/// WiLoR's binary PLY (the fuzz target's writer).
 fn write_ply(path: &Path, v: &[f32], f: &[[u32; 3]]) {
-    let mut b = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\n\
-         property float y\nproperty float z\nelement face {}\n\
-         property list uchar int vertex_indices\nend_header\n",
-        v.len() / 3,
-        f.len()
-    )
-    .into_bytes();
-    for x in v {
-        b.extend(x.to_le_bytes());
-    }
-    for t in f {
-        b.push(3);
-        for i in t {
-            b.extend((*i as i32).to_le_bytes());
-        }
-    }
-    std::fs::write(path, b).unwrap();
+    std::fs::write(path, crate::fuzz::ecfit::ply(v, f)).unwrap();
 }
 
 /// An EC-fit folder named like EPIC-Contact's (left hand, mug) in a fresh temporary directory.

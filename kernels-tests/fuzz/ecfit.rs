@@ -24,7 +24,8 @@ fn png(w: u32, h: u32, on: impl Fn(u32, u32) -> bool) -> Vec<u8> {
     out.into_inner()
 }
 
-fn ply(v: &[f32], f: &[[u32; 3]]) -> Vec<u8> {
+/// A binary little-endian PLY as trimesh writes WiLoR's `{side}_hand_posed_mesh.ply`.
+pub fn ply(v: &[f32], f: &[[u32; 3]]) -> Vec<u8> {
     let mut b = format!(
         "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\n\
          property float y\nproperty float z\nelement face {}\n\

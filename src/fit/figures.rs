@@ -90,14 +90,7 @@ pub fn hand_iou(sample: &Sample, vertices: &[f32], faces: &[[u32; 3]]) -> f64 {
 
 /// The figures of `r`, a fit of `sample`; `hand_faces` draw the hand.
 pub fn compute(sample: &Sample, r: &FitResult, hand_faces: &[[u32; 3]]) -> Figures {
-    let template: Vec<f32> = sample
-        .object
-        .mesh
-        .vertices
-        .iter()
-        .flatten()
-        .copied()
-        .collect();
+    let template: Vec<f32> = sample.object.mesh.flat_vertices();
     let per_init = |params: &[f32]| -> Vec<f64> {
         params
             .chunks_exact(super::OBJECT_PARAMS)

@@ -383,14 +383,7 @@ impl Problem {
             (true, None) => model.faces.clone(),
         };
         let hand_centroid = super::rebase::area_centroid(&hand_vertices, &silhouette_hand_faces);
-        let flat: Vec<f32> = sample
-            .object
-            .mesh
-            .vertices
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
+        let flat: Vec<f32> = sample.object.mesh.flat_vertices();
         let object_centroid = super::rebase::area_centroid(&flat, &sample.object.mesh.faces);
         let centred = |p: &[f32]| -> Vec<f32> {
             p.chunks_exact(3)

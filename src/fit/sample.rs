@@ -619,14 +619,7 @@ impl Sample {
         self.hand_mask.save(&dir.join("hand_mask.png"))?;
         self.object_mask.save(&dir.join("object_mask.png"))?;
         self.occlusion_mask.save(&dir.join("occlusion_mask.png"))?;
-        let verts: Vec<f32> = self
-            .object
-            .mesh
-            .vertices
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
+        let verts: Vec<f32> = self.object.mesh.flat_vertices();
         crate::io::obj::write_obj(
             dir.join("object.obj"),
             "EC-fit sample object template (object frame, metres)",

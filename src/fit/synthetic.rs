@@ -179,7 +179,7 @@ pub fn generate(gpu: &Gpu, model: &ManoModel, o: &SyntheticOptions) -> Result<Sy
     // The object: a random rotation, pushed along the palm normal until it touches.
     let template = Template::procedural(&o.category)?;
     let r = rot::axis_angle_to_matrix(rng.dir().map(|x| x * std::f64::consts::PI * rng.unit()));
-    let tv: Vec<f32> = template.mesh.vertices.iter().flatten().copied().collect();
+    let tv: Vec<f32> = template.mesh.flat_vertices();
     let place = |d: f64| -> Vec<f32> {
         tv.chunks_exact(3)
             .flat_map(|p| {
@@ -511,15 +511,7 @@ pub fn evaluate(
         .last()
         .and_then(|t| (0..t.len()).min_by(|&a, &b| t[a].total_cmp(&t[b])))
         .unwrap_or(r.best);
-    let tv: Vec<f32> = s
-        .sample
-        .object
-        .mesh
-        .vertices
-        .iter()
-        .flatten()
-        .copied()
-        .collect();
+    let tv: Vec<f32> = s.sample.object.mesh.flat_vertices();
     let stage1 = r.posed_template(
         &r.stage1_params[best1 * OBJECT_PARAMS..(best1 + 1) * OBJECT_PARAMS],
         &tv,

@@ -117,3 +117,10 @@ pub struct Mesh {
     /// ARCTIC part id of each vertex ([`PART_TOP`] or [`PART_BOTTOM`]).
     pub parts: Vec<u8>,
 }
+
+impl Mesh {
+    /// The vertices as one flat [V × 3] array (metres), the layout the kernels take.
+    pub fn flat_vertices(&self) -> Vec<f32> {
+        self.vertices.iter().flatten().copied().collect()
+    }
+}
