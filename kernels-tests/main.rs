@@ -45,4 +45,5 @@ mod soft;
 mod soft_bin;
 mod softmax;
 mod subdivide;
+mod torch_ckpt;
 mod wilor;

@@ -6,6 +6,7 @@ pub mod obj;
 pub mod overlay;
 pub mod pickle;
 pub mod ply;
+pub mod torch;
 
 use std::io::Read;
 use std::path::Path;
