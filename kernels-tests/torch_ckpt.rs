@@ -115,6 +115,8 @@ fn torch_views_of_one_storage_and_strided_views() {
     assert_eq!(ck.tensors["tied"], ck.tensors["base"]);
     // The same views from a big-endian archive come out little-endian, identical.
     check_against_twin("big_endian.pt", "shared.safetensors");
+    // And from an archive whose sizes and offsets are all in zip64 records.
+    check_against_twin("zip64.pt", "shared.safetensors");
 }
 
 #[test]
@@ -192,7 +194,13 @@ fn load_edited(
 
 #[test]
 fn torch_truncated_and_corrupted_files_fail_cleanly() {
-    for name in ["lightning.ckpt", "shared.pt", "legacy.pt", "dtypes.pt"] {
+    for name in [
+        "lightning.ckpt",
+        "shared.pt",
+        "legacy.pt",
+        "dtypes.pt",
+        "zip64.pt",
+    ] {
         let len = std::fs::read(fixture(name)).unwrap().len();
         for cut in (0..len).step_by(997).chain([len - 1, len - 22]) {
             let r = load_edited(name, |b| b.truncate(cut));

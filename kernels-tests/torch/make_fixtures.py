@@ -145,6 +145,37 @@ with zipfile.ZipFile(out("shared.pt")) as z:
     assert len(z.read("shared/data/0")) == 4 * 24 and len(z.read("shared/data/1")) == 2 * 15
 rewrite("shared.pt", "big_endian.pt", big_endian)
 
+# The same archive with every size and offset in zip64 records (as torch writes past 4 GiB).
+def write_zip64(src, dst):
+    import struct
+    import zlib
+
+    with zipfile.ZipFile(out(src)) as zin:
+        entries = [(i.filename.encode(), zin.read(i.filename)) for i in zin.infolist()]
+    body, central = bytearray(), bytearray()
+    for name, data in entries:
+        crc, off, n = zlib.crc32(data), len(body), len(data)
+        extra = struct.pack("<HHQQ", 1, 16, n, n)
+        body += struct.pack("<IHHHHHIIIHH", 0x04034B50, 45, 0, 0, 0, 0, crc, 0xFFFFFFFF,
+                            0xFFFFFFFF, len(name), len(extra)) + name + extra + data
+        cextra = struct.pack("<HHQQQ", 1, 24, n, n, off)
+        central += struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 45, 45, 0, 0, 0, 0, crc,
+                               0xFFFFFFFF, 0xFFFFFFFF, len(name), len(cextra), 0, 0, 0, 0,
+                               0xFFFFFFFF) + name + cextra
+    cd_off, cd_size, count = len(body), len(central), len(entries)
+    rec_off = cd_off + cd_size
+    eocd64 = struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, 45, 45, 0, 0, count, count, cd_size,
+                         cd_off)
+    locator = struct.pack("<IIQI", 0x07064B50, 0, rec_off, 1)
+    eocd = struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, 0xFFFF, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, 0)
+    with open(out(dst), "wb") as f:
+        f.write(bytes(body + central) + eocd64 + locator + eocd)
+    with zipfile.ZipFile(out(dst)) as z:  # Python's reader agrees
+        assert [(i.filename.encode(), z.read(i)) for i in z.infolist()] == entries
+
+
+write_zip64("shared.pt", "zip64.pt")
+
 # Broken variants.
 torch.save({"ok": rnd(2), "bad": rnd(2, 3)}, out("stride_src.pt"))
 
