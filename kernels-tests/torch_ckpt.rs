@@ -161,6 +161,19 @@ fn torch_broken_checkpoints_name_file_and_tensor() {
         e.contains("bad_stride.pt") && e.contains("`bad`") && e.contains("past the end"),
         "{e}"
     );
+    let e = err("bad_offset.pt");
+    assert!(
+        e.contains("bad_offset.pt")
+            && e.contains("`bad`")
+            && e.contains("offset 5")
+            && e.contains("past the end"),
+        "{e}"
+    );
+    let e = err("bad_numel.pt");
+    assert!(
+        e.contains("bad_numel.pt") && e.contains("`bad`") && e.contains("says 9 float32"),
+        "{e}"
+    );
     let e = err("missing_storage.pt");
     assert!(
         e.contains("missing_storage.pt") && e.contains("`bad`") && e.contains("data/1"),

@@ -16,6 +16,7 @@ import torch
 from safetensors.torch import save_file
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+torch.manual_seed(20240611)  # module initialisations
 g = torch.Generator().manual_seed(20240611)
 
 
@@ -200,6 +201,25 @@ rewrite(
     lambda n, d: (d, zipfile.ZIP_DEFLATED),
 )
 twin("stride_src.safetensors", torch.load(out("stride_src.pt")))
+
+def edit_pkl(old, new, which):
+    """Replaces occurrence `which` (0-based) of `old` in data.pkl by `new`."""
+
+    def edit(name, data):
+        if not name.endswith("data.pkl"):
+            return data
+        parts = data.split(old)
+        assert len(parts) > which + 1, (old, len(parts))
+        return old.join(parts[: which + 1]) + new + old.join(parts[which + 1 :])
+
+    return edit
+
+
+# `bad`'s storage reference says 9 elements where its entry holds 6.
+rewrite("stride_src.pt", "bad_numel.pt", edit_pkl(b"K\x06t", b"K\x09t", 0))
+# `bad`'s storage offset 0 becomes 5: its 2×3 view runs past the 6 elements.
+rewrite("stride_src.pt", "bad_offset.pt", edit_pkl(b"QK\x00", b"QK\x05", 1))
+
 
 # A pickle that names a tensor rebuilder this reader does not know, under a tensor's key.
 def unknown_rebuilder(name, data):

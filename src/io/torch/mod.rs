@@ -672,7 +672,7 @@ impl Reader<'_> {
                 ))
             }
         };
-        let (dtype, storage_key) = self.storage_ref(pid, key)?;
+        let (dtype, storage_key, numel) = self.storage_ref(pid, key)?;
         let storage =
             (self.storage)(&storage_key).map_err(|e| self.err(key, format!("its storage: {e}")))?;
         let offset = p
@@ -706,6 +706,16 @@ impl Reader<'_> {
                 ),
             ));
         }
+        if let Some(n) = numel.filter(|&n| n as u128 * esize as u128 != storage.len() as u128) {
+            return Err(self.err(
+                key,
+                format!(
+                    "storage `{storage_key}` holds {} bytes, its reference says {n} {dtype} \
+                     elements",
+                    storage.len()
+                ),
+            ));
+        }
         let data = view(storage, esize, offset, &shape, &stride, self.big_endian).map_err(|m| {
             self.err(
                 key,
@@ -730,8 +740,8 @@ impl Reader<'_> {
         Ok(TorchTensor { dtype, shape, data })
     }
 
-    /// `('storage', storage_type, key, location, numel)` → (element type, key).
-    fn storage_ref(&self, pid: NodeId, key: &str) -> Result<(TorchDtype, String)> {
+    /// `('storage', storage_type, key, location, numel)` → (element type, key, numel).
+    fn storage_ref(&self, pid: NodeId, key: &str) -> Result<(TorchDtype, String, Option<i64>)> {
         let p = self.p;
         let items = p
             .items(pid)
@@ -766,7 +776,21 @@ impl Reader<'_> {
         if skey.contains('/') || skey.contains("..") {
             return Err(self.err(key, format!("storage key `{skey}` is not a plain name")));
         }
-        Ok((dtype, skey))
+        // The legacy layout's sixth field marks a storage that is a view of another (torch
+        // < 0.4); its offset would be lost.
+        if items
+            .get(5)
+            .is_some_and(|&v| !matches!(p.node(v), Node::None))
+        {
+            return Err(self.err(
+                key,
+                format!(
+                    "storage `{skey}` is a view of another storage (legacy view_metadata),                      which is not read: load the file in Python and save it again"
+                ),
+            ));
+        }
+        let numel = items.get(4).and_then(|&n| p.int(n));
+        Ok((dtype, skey, numel))
     }
 }
 
@@ -804,10 +828,16 @@ fn view(
             "the view reaches element {last}, past the end of the storage"
         ));
     }
+    // A dimension of one element never moves: its stride (any number) is irrelevant.
+    let stride: Vec<usize> = shape
+        .iter()
+        .zip(stride)
+        .map(|(&d, &s)| if d == 1 { 0 } else { s })
+        .collect();
     // Contiguous: strides are C order's wherever a dimension has more than one element.
     let mut want = 1usize;
     let mut contiguous = true;
-    for (&d, &s) in shape.iter().zip(stride).rev() {
+    for (&d, &s) in shape.iter().zip(&stride).rev() {
         if d != 1 && s != want {
             contiguous = false;
         }
@@ -989,5 +1019,10 @@ mod tests {
         assert!(view(&storage, 1, 0, &[2], &[usize::MAX], false).is_err());
         assert!(view(&storage, 1, 13, &[0], &[1], false).is_err());
         assert!(view(&storage, 1, 0, &[1 << 40, 1 << 40], &[0, 0], false).is_err());
+        // A one-element dimension's stride does not matter, however large.
+        let t = view(&storage, 1, 1, &[2, 1, 3], &[4, usize::MAX, 1], false).unwrap();
+        assert_eq!(t, [1, 2, 3, 5, 6, 7]);
+        let t = view(&storage, 1, 0, &[3, 1], &[4, usize::MAX], false).unwrap();
+        assert_eq!(t, [0, 4, 8]);
     }
 }
