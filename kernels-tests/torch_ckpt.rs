@@ -138,6 +138,15 @@ fn torch_lightning_checkpoint_gives_its_state_dict() {
 }
 
 #[test]
+fn torch_wilor_style_checkpoint_with_a_yacs_cfgnode() {
+    let ck = check_against_twin("wilor_style.ckpt", "wilor_style.safetensors");
+    assert_eq!(ck.info["epoch"], "1");
+    assert_eq!(ck.info["hyper_parameters.cfg.MODEL.IMAGE_SIZE"], "256");
+    assert_eq!(ck.info["hyper_parameters.cfg.MODEL.BACKBONE.TYPE"], "vit");
+    check_weight_store(ck, "wilor_style.safetensors");
+}
+
+#[test]
 fn torch_nested_dicts_and_lists_flatten_with_dots() {
     let ck = check_against_twin("nested.pth", "nested.safetensors");
     assert_eq!(ck.info["ema.decay"], "0.999");

@@ -9,6 +9,8 @@ contiguous clones. Broken variants are derived from good files by rewriting the 
 import argparse
 import io
 import os
+import sys
+import types
 import zipfile
 from collections import OrderedDict
 
@@ -104,6 +106,29 @@ lightning = {
 }
 torch.save(lightning, out("lightning.ckpt"))
 twin("lightning.safetensors", sd)
+
+# HaMeR/WiLoR-style: hyper_parameters hold a yacs CfgNode (a dict subclass, filled by
+# SETITEMS), here a stand-in class registered under yacs.config's name.
+yacs = types.ModuleType("yacs")
+yacs_config = types.ModuleType("yacs.config")
+
+
+class CfgNode(dict):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.__dict__["_immutable"] = False
+
+
+CfgNode.__module__ = "yacs.config"
+yacs_config.CfgNode = CfgNode
+sys.modules["yacs"], sys.modules["yacs.config"] = yacs, yacs_config
+cfg = CfgNode(MODEL=CfgNode(IMAGE_SIZE=256, BACKBONE=CfgNode(TYPE="vit")), LR=1e-5)
+wilor_sd = OrderedDict(("backbone.blocks.0." + k, v) for k, v in net.state_dict().items())
+torch.save(
+    {"epoch": 1, "global_step": 7, "state_dict": wilor_sd, "hyper_parameters": {"cfg": cfg}},
+    out("wilor_style.ckpt"),
+)
+twin("wilor_style.safetensors", wilor_sd)
 
 # Nested containers, flattened with dots.
 nested = {

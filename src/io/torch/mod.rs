@@ -381,11 +381,149 @@ fn allow() -> Allow {
 /// Most names outside [`allow`] that one pickle may refer to (each kept as an opaque value).
 const MAX_OPAQUE_NAMES: usize = 64;
 
-/// Parses a pickle with [`allow`], accepting any other name it refers to as an opaque value:
-/// the pickle reader refuses an unknown name with an error naming it; the name is then added
-/// to the accepted callables (which the reader records but never runs) and the pickle parsed
-/// again. Other errors are returned as they are.
+/// Parses a pickle with [`allow`], accepting any other name it refers to as an opaque value
+/// ([`parse_opaque`]). Instances of dict subclasses (yacs' `CfgNode` in HaMeR's and WiLoR's
+/// `hyper_parameters`) are filled with `SETITEMS`, which the pickle reader refuses on an opaque
+/// object; when the opaque reading fails, the pickle is read once more with every unknown
+/// `GLOBAL` name outside `torch.` replaced by `collections.OrderedDict` (a dict, never called),
+/// and that reading is used if it succeeds. Otherwise the first reading's error is returned.
 fn parse(source: &str, bytes: &[u8], offset: usize) -> Result<Pickle> {
+    let first = match parse_opaque(source, bytes, offset) {
+        Ok(p) => return Ok(p),
+        Err(e) => e,
+    };
+    let known = allow();
+    let Some((rewritten, at)) = globals_as_dicts(bytes, offset, &known) else {
+        return Err(first);
+    };
+    match parse_opaque(source, &rewritten, at) {
+        Ok(mut p) => {
+            // `end` is where the next pickle starts in the original bytes.
+            p.end = end_of_pickle(bytes, offset).unwrap_or(bytes.len());
+            Ok(p)
+        }
+        Err(_) => Err(first),
+    }
+}
+
+/// The pickle from `offset` with each `GLOBAL` (protocols 0–3) naming something neither in
+/// `allow`, nor under `torch.`, nor read by the pickle reader itself, replaced by
+/// `collections.OrderedDict`: (new bytes, where the pickle starts in them). `None` when the
+/// opcodes cannot be followed or nothing was replaced.
+fn globals_as_dicts(bytes: &[u8], offset: usize, allow: &Allow) -> Option<(Vec<u8>, usize)> {
+    let keep = |path: &str| {
+        path.starts_with("torch.")
+            || path.starts_with("numpy")
+            || path.starts_with("collections.")
+            || path.starts_with("copy_reg.")
+            || path.starts_with("copyreg.")
+            || path.starts_with("__builtin__.")
+            || path.starts_with("builtins.")
+            || path.starts_with("_codecs.")
+            || path.starts_with("chumpy.")
+            || path.starts_with("scipy.")
+            || allow.calls.iter().chain(&allow.globals).any(|a| a == path)
+    };
+    let mut out = bytes[..offset].to_vec();
+    let mut pos = offset;
+    let mut replaced = false;
+    loop {
+        let next = op_end(bytes, pos)?;
+        match bytes[pos] {
+            b'c' => {
+                let line = &bytes[pos + 1..next];
+                let text = std::str::from_utf8(line).ok()?;
+                let (module, name) = text.trim_end_matches('\n').split_once('\n')?;
+                if !keep(&format!("{}.{}", module.trim(), name.trim())) {
+                    out.extend_from_slice(b"ccollections\nOrderedDict\n");
+                    replaced = true;
+                    pos = next;
+                    continue;
+                }
+            }
+            b'.' => {
+                out.push(b'.');
+                return replaced.then_some((out, offset));
+            }
+            _ => {}
+        }
+        out.extend_from_slice(&bytes[pos..next]);
+        pos = next;
+    }
+}
+
+/// Where the pickle starting at `offset` ends (after its `STOP`), following opcodes only.
+fn end_of_pickle(bytes: &[u8], offset: usize) -> Option<usize> {
+    let mut pos = offset;
+    loop {
+        let next = op_end(bytes, pos)?;
+        if bytes[pos] == b'.' {
+            return Some(next);
+        }
+        pos = next;
+    }
+}
+
+/// Where the opcode at `pos` and its argument end; `None` for an unknown opcode or an
+/// argument past the end.
+fn op_end(bytes: &[u8], pos: usize) -> Option<usize> {
+    let line_end = |from: usize| {
+        bytes
+            .get(from..)?
+            .iter()
+            .position(|&b| b == b'\n')
+            .map(|n| from + n + 1)
+    };
+    let len_at = |at: usize, n: usize| -> Option<usize> {
+        let s = bytes.get(at..at.checked_add(n)?)?;
+        let mut b = [0u8; 8];
+        b[..n].copy_from_slice(s);
+        usize::try_from(u64::from_le_bytes(b)).ok()
+    };
+    let arg = pos + 1;
+    let end = match *bytes.get(pos)? {
+        b'c' | b'i' => line_end(line_end(arg)?)?,
+        b'I' | b'L' | b'F' | b'S' | b'V' | b'P' | b'p' | b'g' => line_end(arg)?,
+        b'K' | b'h' | b'q' | 0x80 | 0x82 => arg + 1,
+        b'M' | 0x83 => arg + 2,
+        b'J' | b'j' | b'r' | 0x84 => arg + 4,
+        b'G' | 0x95 => arg + 8,
+        b'U' | b'C' | 0x8a | 0x8c => arg.checked_add(1 + len_at(arg, 1)?)?,
+        b'T' | b'X' | b'B' | 0x8b => arg.checked_add(4 + len_at(arg, 4)?)?,
+        0x8d | 0x8e | 0x96 => arg.checked_add(8 + len_at(arg, 8)?)?,
+        b'('
+        | b'.'
+        | b'0'
+        | b'1'
+        | b'2'
+        | b'N'
+        | b'R'
+        | b'Q'
+        | b'a'
+        | b'b'
+        | b'd'
+        | b'e'
+        | b'l'
+        | b'o'
+        | b's'
+        | b't'
+        | b'u'
+        | b'}'
+        | b']'
+        | b')'
+        | 0x81
+        | 0x85..=0x94
+        | 0x97
+        | 0x98 => arg,
+        _ => return None,
+    };
+    (end <= bytes.len()).then_some(end)
+}
+
+/// [`parse`]'s first reading: the pickle reader refuses an unknown name with an error naming
+/// it; the name is then added to the accepted callables (which the reader records but never
+/// runs) and the pickle parsed again. Other errors are returned as they are.
+fn parse_opaque(source: &str, bytes: &[u8], offset: usize) -> Result<Pickle> {
     let mut allow = allow();
     let mut opaque = 0;
     loop {
