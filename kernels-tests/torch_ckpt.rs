@@ -243,8 +243,54 @@ fn torch_truncated_and_corrupted_files_fail_cleanly() {
     for at in (0..bytes.len()).step_by(7) {
         let _ = load_edited("plain.pt", |b| b[at] = b[at].wrapping_add(0x41));
     }
-    let bytes = std::fs::read(fixture("legacy.pt")).unwrap();
-    for at in 0..bytes.len() {
-        let _ = load_edited("legacy.pt", |b| b[at] ^= 0xff);
+    for name in ["legacy.pt", "wilor_style.ckpt"] {
+        let len = std::fs::read(fixture(name)).unwrap().len();
+        for at in 0..len {
+            let _ = load_edited(name, |b| b[at] ^= 0xff);
+        }
     }
+    // Inside data.pkl the CRC would catch every change first: edit the pickle and fix its
+    // CRC, so that the pickle reader and the dict-subclass fallback see every mutation.
+    let bytes = std::fs::read(fixture("wilor_style.ckpt")).unwrap();
+    let u16_at = |b: &[u8], i: usize| u16::from_le_bytes([b[i], b[i + 1]]) as usize;
+    let u32_at = |b: &[u8], i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap()) as usize;
+    let central = (0..bytes.len() - 46)
+        .find(|&i| {
+            bytes[i..i + 4] == *b"PK\x01\x02"
+                && bytes[i + 46..i + 46 + u16_at(&bytes, i + 28)].ends_with(b"/data.pkl")
+        })
+        .unwrap();
+    let local = u32_at(&bytes, central + 42);
+    let start = local + 30 + u16_at(&bytes, local + 26) + u16_at(&bytes, local + 28);
+    let end = start + u32_at(&bytes, central + 24);
+    assert_eq!(bytes[start], 0x80, "data.pkl found");
+    let crc = |d: &[u8]| {
+        let mut c = !0u32;
+        for &x in d {
+            c ^= x as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xedb8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    };
+    let mut loaded = 0;
+    for at in start..end {
+        for delta in [1u8, 0x80] {
+            let mut b = bytes.clone();
+            b[at] = b[at].wrapping_add(delta);
+            let c = crc(&b[start..end]);
+            b[central + 16..central + 20].copy_from_slice(&c.to_le_bytes());
+            match torch::from_bytes("wilor_style.ckpt", &b) {
+                Ok(_) => loaded += 1,
+                Err(e) => assert!(e.to_string().contains("wilor_style.ckpt"), "{e}"),
+            }
+        }
+    }
+    // Some edits (a digit of a number, a letter of a string) leave a valid checkpoint.
+    assert!(loaded > 0 && loaded < 2 * (end - start), "{loaded}");
 }
