@@ -37,6 +37,11 @@
 //! (an `argparse.Namespace`, an `AttributeDict`): any other name is accepted *as an opaque
 //! value* that is never called — it may sit beside the tensors, and only becomes an error
 //! where a tensor is expected (e.g. a tensor built by a rebuilder this reader does not know).
+//! Instances of dict subclasses (yacs' `CfgNode` in HaMeR's and WiLoR's `hyper_parameters`)
+//! are filled item by item, which the pickle reader refuses on an opaque object; for them the
+//! pickle is read a second time with every such `GLOBAL` name outside `torch.` read as
+//! `collections.OrderedDict`, so their fields come out as a plain dict. Instances of *list*
+//! subclasses beside such a dict are not read.
 //!
 //! # What comes out
 //!
