@@ -139,6 +139,19 @@ fn code_is_never_run_and_bad_pickles_are_errors_naming_the_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("not_allowed.pkl") && e.contains("system"), "{e}");
+    // With inert classes the same call is a record of what it would have called, never run.
+    let inert = Allow {
+        inert_classes: true,
+        ..Allow::default()
+    };
+    let p = Pickle::open(fixture("not_allowed.pkl"), &inert).unwrap();
+    match p.node(p.get(p.root, "a").unwrap()) {
+        hopgpu::io::pickle::Node::Object { class, args, .. } => {
+            assert!(class.ends_with(".system"), "{class}");
+            assert_eq!(p.str(args[0]).as_deref(), Some("echo pwned"));
+        }
+        other => panic!("expected an inert record, got {other:?}"),
+    }
     // Every truncation of a valid pickle, and every single-byte corruption at a few places,
     // is an error or a value — never a panic.
     let bytes = std::fs::read(fixture("values_p2.pkl")).unwrap();

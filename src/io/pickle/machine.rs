@@ -219,6 +219,8 @@ impl Machine<'_> {
             Callee::Allowed(path.clone())
         } else if self.allow.globals.contains(&path) {
             Callee::Plain
+        } else if self.allow.inert_classes {
+            Callee::DataClass(path.clone())
         } else {
             return Err(self.err(format!(
                 "refers to `{path}`, which this reader does not run or accept (it reads numpy \
@@ -327,6 +329,7 @@ impl Machine<'_> {
                         class,
                         args: Vec::new(),
                         state: None,
+                        items: Vec::new(),
                     },
                     _ => {
                         return Err(self.err(format!(
@@ -358,6 +361,7 @@ impl Machine<'_> {
                 class,
                 args,
                 state: None,
+                items: Vec::new(),
             },
             Callee::Allowed(func) => Node::Call {
                 func,
@@ -380,6 +384,7 @@ impl Machine<'_> {
                     class,
                     args,
                     state: None,
+                    items: Vec::new(),
                 });
                 Ok(())
             }
@@ -850,8 +855,14 @@ impl Machine<'_> {
         if kv.len() % 2 != 0 {
             return Err(self.err("SETITEMS with an odd number of items"));
         }
+        let inert = self.allow.inert_classes;
         match &mut self.nodes[dict] {
             Node::Dict(items) => {
+                items.extend(kv.chunks_exact(2).map(|p| (p[0], p[1])));
+                Ok(())
+            }
+            // A dict subclass's instance (only inert classes reach here as objects with items).
+            Node::Object { items, .. } if inert => {
                 items.extend(kv.chunks_exact(2).map(|p| (p[0], p[1])));
                 Ok(())
             }

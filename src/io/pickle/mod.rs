@@ -186,6 +186,9 @@ pub enum Node {
         args: Vec<NodeId>,
         /// What `BUILD` set.
         state: Option<NodeId>,
+        /// Key–value pairs `SETITEM(S)` gave it: the items of a dict subclass (yacs'
+        /// `CfgNode`), read only under [`Allow::inert_classes`].
+        items: Vec<(NodeId, NodeId)>,
     },
     /// The result of calling an allowed callable that the reader does not interpret
     /// (e.g. `torch._utils._rebuild_tensor_v2`), with its arguments and any `BUILD` state.
@@ -219,6 +222,12 @@ pub struct Allow {
     pub calls: Vec<String>,
     /// Names returned as [`Node::Global`] (e.g. `torch.FloatStorage`).
     pub globals: Vec<String>,
+    /// Accept every other name as an *inert class*: calling or instantiating it records a
+    /// [`Node::Object`] (its class name, arguments, `BUILD` state and, for a dict subclass,
+    /// its items) and nothing is ever imported, constructed or run. For files whose data sits
+    /// beside objects of no interest (a checkpoint's `argparse.Namespace` hyper-parameters);
+    /// off, such a name is an error.
+    pub inert_classes: bool,
 }
 
 /// Largest nesting of values that the typed accessors follow (cycles end there).

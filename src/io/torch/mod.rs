@@ -34,14 +34,12 @@
 //! (`torch.FloatStorage`, `HalfStorage`, `BFloat16Storage`, `DoubleStorage`, `LongStorage`,
 //! `IntStorage`, `ShortStorage`, `CharStorage`, `ByteStorage`, `BoolStorage`) and the dtypes
 //! `torch.float32` etc. Checkpoints also carry things such as Lightning's `hyper_parameters`
-//! (an `argparse.Namespace`, an `AttributeDict`): any other name is accepted *as an opaque
-//! value* that is never called — it may sit beside the tensors, and only becomes an error
-//! where a tensor is expected (e.g. a tensor built by a rebuilder this reader does not know).
-//! Instances of dict subclasses (yacs' `CfgNode` in HaMeR's and WiLoR's `hyper_parameters`)
-//! are filled item by item, which the pickle reader refuses on an opaque object; for them the
-//! pickle is read a second time with every such `GLOBAL` name outside `torch.` read as
-//! `collections.OrderedDict`, so their fields come out as a plain dict. Instances of *list*
-//! subclasses beside such a dict are not read.
+//! (an `argparse.Namespace`, an `AttributeDict`, yacs' `CfgNode` in HaMeR's and WiLoR's): every
+//! other name is read as an *inert class* ([`crate::io::pickle::Allow::inert_classes`]) —
+//! its instances are records of the class name, arguments, state and (for a dict subclass)
+//! items, never constructed or called. They may sit beside the tensors, and only become an
+//! error where a tensor is expected (e.g. a tensor built by a rebuilder this reader does not
+//! know). Instances of *list* subclasses are not read.
 //!
 //! # What comes out
 //!
@@ -380,176 +378,18 @@ fn allow() -> Allow {
         .map(|s| s.to_string())
         .collect(),
         globals,
+        // Checkpoints carry objects of no interest beside the tensors (Lightning's
+        // `argparse.Namespace`, yacs' `CfgNode`): read as inert records, never run.
+        inert_classes: true,
     }
 }
 
-/// Most names outside [`allow`] that one pickle may refer to (each kept as an opaque value).
-const MAX_OPAQUE_NAMES: usize = 64;
-
-/// Parses a pickle with [`allow`], accepting any other name it refers to as an opaque value
-/// ([`parse_opaque`]). Instances of dict subclasses (yacs' `CfgNode` in HaMeR's and WiLoR's
-/// `hyper_parameters`) are filled with `SETITEMS`, which the pickle reader refuses on an opaque
-/// object; when the opaque reading fails, the pickle is read once more with every unknown
-/// `GLOBAL` name outside `torch.` replaced by `collections.OrderedDict` (a dict, never called),
-/// and that reading is used if it succeeds. Otherwise the first reading's error is returned.
+/// Parses the pickle at `offset` with [`allow`]: the tensor rebuilders and storage names it
+/// knows, and every other name as an inert class ([`Allow::inert_classes`]) — an
+/// `argparse.Namespace` or a dict subclass such as yacs' `CfgNode` (its items kept) — that is
+/// never called.
 fn parse(source: &str, bytes: &[u8], offset: usize) -> Result<Pickle> {
-    let first = match parse_opaque(source, bytes, offset) {
-        Ok(p) => return Ok(p),
-        Err(e) => e,
-    };
-    let known = allow();
-    let Some((rewritten, at)) = globals_as_dicts(bytes, offset, &known) else {
-        return Err(first);
-    };
-    match parse_opaque(source, &rewritten, at) {
-        Ok(mut p) => {
-            // `end` is where the next pickle starts in the original bytes.
-            p.end = end_of_pickle(bytes, offset).unwrap_or(bytes.len());
-            Ok(p)
-        }
-        Err(_) => Err(first),
-    }
-}
-
-/// The pickle from `offset` with each `GLOBAL` (protocols 0–3) naming something neither in
-/// `allow`, nor under `torch.`, nor read by the pickle reader itself, replaced by
-/// `collections.OrderedDict`: (new bytes, where the pickle starts in them). `None` when the
-/// opcodes cannot be followed or nothing was replaced.
-fn globals_as_dicts(bytes: &[u8], offset: usize, allow: &Allow) -> Option<(Vec<u8>, usize)> {
-    let keep = |path: &str| {
-        path.starts_with("torch.")
-            || path.starts_with("numpy")
-            || path.starts_with("collections.")
-            || path.starts_with("copy_reg.")
-            || path.starts_with("copyreg.")
-            || path.starts_with("__builtin__.")
-            || path.starts_with("builtins.")
-            || path.starts_with("_codecs.")
-            || path.starts_with("chumpy.")
-            || path.starts_with("scipy.")
-            || allow.calls.iter().chain(&allow.globals).any(|a| a == path)
-    };
-    let mut out = bytes[..offset].to_vec();
-    let mut pos = offset;
-    let mut replaced = false;
-    loop {
-        let next = op_end(bytes, pos)?;
-        match bytes[pos] {
-            b'c' => {
-                let line = &bytes[pos + 1..next];
-                let text = std::str::from_utf8(line).ok()?;
-                let (module, name) = text.trim_end_matches('\n').split_once('\n')?;
-                if !keep(&format!("{}.{}", module.trim(), name.trim())) {
-                    out.extend_from_slice(b"ccollections\nOrderedDict\n");
-                    replaced = true;
-                    pos = next;
-                    continue;
-                }
-            }
-            b'.' => {
-                out.push(b'.');
-                return replaced.then_some((out, offset));
-            }
-            _ => {}
-        }
-        out.extend_from_slice(&bytes[pos..next]);
-        pos = next;
-    }
-}
-
-/// Where the pickle starting at `offset` ends (after its `STOP`), following opcodes only.
-fn end_of_pickle(bytes: &[u8], offset: usize) -> Option<usize> {
-    let mut pos = offset;
-    loop {
-        let next = op_end(bytes, pos)?;
-        if bytes[pos] == b'.' {
-            return Some(next);
-        }
-        pos = next;
-    }
-}
-
-/// Where the opcode at `pos` and its argument end; `None` for an unknown opcode or an
-/// argument past the end.
-fn op_end(bytes: &[u8], pos: usize) -> Option<usize> {
-    let line_end = |from: usize| {
-        bytes
-            .get(from..)?
-            .iter()
-            .position(|&b| b == b'\n')
-            .map(|n| from + n + 1)
-    };
-    let len_at = |at: usize, n: usize| -> Option<usize> {
-        let s = bytes.get(at..at.checked_add(n)?)?;
-        let mut b = [0u8; 8];
-        b[..n].copy_from_slice(s);
-        usize::try_from(u64::from_le_bytes(b)).ok()
-    };
-    let arg = pos + 1;
-    let end = match *bytes.get(pos)? {
-        b'c' | b'i' => line_end(line_end(arg)?)?,
-        b'I' | b'L' | b'F' | b'S' | b'V' | b'P' | b'p' | b'g' => line_end(arg)?,
-        b'K' | b'h' | b'q' | 0x80 | 0x82 => arg + 1,
-        b'M' | 0x83 => arg + 2,
-        b'J' | b'j' | b'r' | 0x84 => arg + 4,
-        b'G' | 0x95 => arg + 8,
-        b'U' | b'C' | 0x8a | 0x8c => arg.checked_add(1 + len_at(arg, 1)?)?,
-        b'T' | b'X' | b'B' | 0x8b => arg.checked_add(4 + len_at(arg, 4)?)?,
-        0x8d | 0x8e | 0x96 => arg.checked_add(8 + len_at(arg, 8)?)?,
-        b'('
-        | b'.'
-        | b'0'
-        | b'1'
-        | b'2'
-        | b'N'
-        | b'R'
-        | b'Q'
-        | b'a'
-        | b'b'
-        | b'd'
-        | b'e'
-        | b'l'
-        | b'o'
-        | b's'
-        | b't'
-        | b'u'
-        | b'}'
-        | b']'
-        | b')'
-        | 0x81
-        | 0x85..=0x94
-        | 0x97
-        | 0x98 => arg,
-        _ => return None,
-    };
-    (end <= bytes.len()).then_some(end)
-}
-
-/// [`parse`]'s first reading: the pickle reader refuses an unknown name with an error naming
-/// it; the name is then added to the accepted callables (which the reader records but never
-/// runs) and the pickle parsed again. Other errors are returned as they are.
-fn parse_opaque(source: &str, bytes: &[u8], offset: usize) -> Result<Pickle> {
-    let mut allow = allow();
-    let mut opaque = 0;
-    loop {
-        match Pickle::parse_at(source, bytes, offset, &allow) {
-            Ok(p) => return Ok(p),
-            Err(Error::Format { path, message }) => {
-                let name = message
-                    .split_once("refers to `")
-                    .and_then(|(_, rest)| rest.split_once('`'))
-                    .map(|(n, _)| n.to_string());
-                match name {
-                    Some(n) if opaque < MAX_OPAQUE_NAMES && !allow.calls.contains(&n) => {
-                        allow.calls.push(n);
-                        opaque += 1;
-                    }
-                    _ => return Err(Error::Format { path, message }),
-                }
-            }
-            Err(e) => return Err(e),
-        }
-    }
+    Pickle::parse_at(source, bytes, offset, &allow())
 }
 
 /// Most values visited while flattening (a pickle's shared nodes could otherwise make the
@@ -571,19 +411,22 @@ struct Reader<'a> {
 /// A dict's or list's entries with their keys as text (string keys as they are, numbers
 /// printed), or `None` for other nodes.
 fn children(p: &Pickle, id: NodeId) -> Option<Vec<(String, NodeId)>> {
+    let keyed = |items: &[(NodeId, NodeId)]| {
+        items
+            .iter()
+            .map(|&(k, v)| {
+                let key = p
+                    .str(k)
+                    .or_else(|| p.int(k).map(|i| i.to_string()))
+                    .unwrap_or_else(|| format!("<{}>", short_kind(p.node(k))));
+                (key, v)
+            })
+            .collect()
+    };
     match p.node(id) {
-        Node::Dict(items) => Some(
-            items
-                .iter()
-                .map(|&(k, v)| {
-                    let key = p
-                        .str(k)
-                        .or_else(|| p.int(k).map(|i| i.to_string()))
-                        .unwrap_or_else(|| format!("<{}>", short_kind(p.node(k))));
-                    (key, v)
-                })
-                .collect(),
-        ),
+        Node::Dict(items) => Some(keyed(items)),
+        // A dict subclass's instance (yacs' `CfgNode`): its items.
+        Node::Object { items, .. } if !items.is_empty() => Some(keyed(items)),
         Node::List(v) | Node::Tuple(v) => Some(
             v.iter()
                 .enumerate()
@@ -706,7 +549,10 @@ impl Reader<'_> {
                 ck.info
                     .insert(key.to_string(), if *b { "True" } else { "False" }.into());
             }
-            Node::Call { func, .. } if func.starts_with("torch.") => {
+            // Anything torch builds that is not a known tensor rebuilder (an inert record).
+            Node::Call { func, .. } | Node::Object { class: func, .. }
+                if func.starts_with("torch.") =>
+            {
                 return Err(self.err(
                     key,
                     format!("built by `{func}`, which this reader does not rebuild"),
@@ -744,11 +590,12 @@ impl Reader<'_> {
         }
         let inner = match node {
             Node::Dict(_) => Some(id),
+            Node::Object { items, .. } if !items.is_empty() => Some(id),
             Node::Object { state, .. } | Node::Call { state, .. } => *state,
             _ => None,
         };
         if let Some(items) = inner.and_then(|i| match self.p.node(i) {
-            Node::Dict(_) => children(self.p, i),
+            Node::Dict(_) | Node::Object { .. } => children(self.p, i),
             _ => None,
         }) {
             for (k, v) in items {
@@ -1126,9 +973,15 @@ fn collect_storage_sizes(
         }
         Node::Dict(items) => items.iter().map(|&(_, v)| v).collect(),
         Node::List(v) | Node::Tuple(v) => v.clone(),
-        Node::Call { args, state, .. } | Node::Object { args, state, .. } => {
-            args.iter().copied().chain(*state).collect()
-        }
+        Node::Call { args, state, .. } => args.iter().copied().chain(*state).collect(),
+        Node::Object {
+            args, state, items, ..
+        } => args
+            .iter()
+            .copied()
+            .chain(*state)
+            .chain(items.iter().map(|&(_, v)| v))
+            .collect(),
         _ => return,
     };
     for n in next {
