@@ -152,6 +152,7 @@ pub fn targets() -> Vec<&'static Target> {
         &readers::PLY,
         &readers::PICO,
         &readers::WILOR_OUTPUT,
+        &readers::TORCH_CHECKPOINT,
         &ecfit::ECFIT_FOLDER,
     ]
 }

@@ -1,6 +1,7 @@
 //! Targets: the readers of the files published EC-fit and WiLoR users hold — pickles
 //! (`io::pickle`, and MANO through `hand::mano_pickle`), PLY meshes (`io::ply`), PICO contact
-//! files (`fit::pico`) and WiLoR's output pickle (`fit::wilor_output`).
+//! files (`fit::pico`), WiLoR's output pickle (`fit::wilor_output`) and PyTorch checkpoints
+//! (`io::torch`).
 //! Seeds are the committed fixtures, written by Python's pickle, trimesh and by hand.
 
 use super::mutate;
@@ -223,4 +224,103 @@ pub static WILOR_OUTPUT: Target = Target {
     max_len: 1 << 16,
     alloc_limit: 64 << 20,
     test_iterations: 3000,
+};
+
+// ------------------------------------------------------------------------------------------
+// PyTorch checkpoints (`io::torch`): the zip layout (its pickle mutated with the CRCs mended,
+// so that the mutations reach the pickle and the tensor rebuilding, not only the CRC check)
+// and the legacy layout (no CRC), from the committed `torch/` fixtures written by torch.save.
+
+fn torch_seeds() -> Vec<Vec<u8>> {
+    vec![
+        include_bytes!("../torch/plain.pt").to_vec(),
+        include_bytes!("../torch/shared.pt").to_vec(),
+        include_bytes!("../torch/lightning.ckpt").to_vec(),
+        include_bytes!("../torch/wilor_style.ckpt").to_vec(),
+        include_bytes!("../torch/legacy.pt").to_vec(),
+    ]
+}
+
+fn u16_at(b: &[u8], i: usize) -> Option<usize> {
+    Some(u16::from_le_bytes(b.get(i..i + 2)?.try_into().ok()?) as usize)
+}
+
+fn u32_at(b: &[u8], i: usize) -> Option<usize> {
+    Some(u32::from_le_bytes(b.get(i..i + 4)?.try_into().ok()?) as usize)
+}
+
+/// Mutates bytes of the stored `…/data.pkl` in place and writes its new CRC-32 into the local
+/// header and the central directory entry; `None` when the archive is not laid out so.
+fn torch_pickle_mutate(rng: &mut Rng, data: &[u8]) -> Option<Vec<u8>> {
+    let mut out = data.to_vec();
+    let ends_pkl = |name: &[u8]| name.ends_with(b"data.pkl");
+    let local = (0..out.len().saturating_sub(30)).find(|&i| {
+        out[i..].starts_with(b"PK\x03\x04")
+            && u16_at(&out, i + 26)
+                .and_then(|n| out.get(i + 30..i + 30 + n))
+                .is_some_and(ends_pkl)
+    })?;
+    let (n, e) = (u16_at(&out, local + 26)?, u16_at(&out, local + 28)?);
+    let size = u32_at(&out, local + 18)?;
+    let start = local + 30 + n + e;
+    if size == 0 || start + size > out.len() {
+        return None;
+    }
+    for _ in 0..1 + rng.below(4) {
+        let at = start + rng.below(size);
+        out[at] = match rng.below(3) {
+            0 => rng.below(256) as u8,
+            1 => out[at] ^ (1 << rng.below(8)),
+            _ => [0u8, 0xff, 0x7f, 0x80, b'q', b'h', b'X', b'J'][rng.below(8)],
+        };
+    }
+    let crc = mutate::crc32(&[&out[start..start + size]]).to_le_bytes();
+    out[local + 14..local + 18].copy_from_slice(&crc);
+    let central = (0..out.len().saturating_sub(46)).find(|&i| {
+        out[i..].starts_with(b"PK\x01\x02")
+            && u16_at(&out, i + 28)
+                .and_then(|n| out.get(i + 46..i + 46 + n))
+                .is_some_and(ends_pkl)
+    })?;
+    out[central + 16..central + 20].copy_from_slice(&crc);
+    Some(out)
+}
+
+fn torch_mutate(rng: &mut Rng, data: &[u8], others: &[Vec<u8>]) -> Vec<u8> {
+    if data.starts_with(b"PK") && !rng.one_in(4) {
+        if let Some(m) = torch_pickle_mutate(rng, data) {
+            return m;
+        }
+    }
+    mutate::bytes(rng, data, others)
+}
+
+fn torch_run(_: &mut Ctx, input: &[u8]) -> Outcome {
+    match hopgpu::io::torch::from_bytes("fuzz.ckpt", input) {
+        Ok(ck) => {
+            for (name, t) in &ck.tensors {
+                if t.data.len() != t.numel() * t.dtype.size() {
+                    return Outcome::Bug(format!(
+                        "tensor `{name}`: {} bytes for shape {:?} of {}",
+                        t.data.len(),
+                        t.shape,
+                        t.dtype.name()
+                    ));
+                }
+            }
+            Outcome::Accepted
+        }
+        Err(e) => rejected_naming(&e, "fuzz.ckpt"),
+    }
+}
+
+pub static TORCH_CHECKPOINT: Target = Target {
+    name: "torch_checkpoint",
+    about: "PyTorch checkpoints: io::torch::from_bytes (zip with CRC-mended pickle mutations, legacy layout)",
+    seeds: torch_seeds,
+    mutate: torch_mutate,
+    run: torch_run,
+    max_len: 1 << 16,
+    alloc_limit: 256 << 20,
+    test_iterations: 20000,
 };

@@ -144,6 +144,11 @@ fn fuzz_wilor_output() {
 }
 
 #[test]
+fn fuzz_torch_checkpoint() {
+    bounded("torch_checkpoint");
+}
+
+#[test]
 fn fuzz_ecfit_folder() {
     bounded("ecfit_folder");
 }
