@@ -110,15 +110,7 @@ impl HandStage {
             (ObjectSurface::Penetration(spec), grid)
         };
         let (mask_form, contact_form) = if ecfit {
-            let sc = p.window.scale();
-            let [fw, fh] = p.frame_size.map(|x| x as f32);
-            (
-                mask_loss::MaskLossForm::EcFit {
-                    centroid_norm: fh * sc,
-                    empty_centroid: [(fh / 2.0 - p.window.y0) * sc, (fw / 2.0 - p.window.x0) * sc],
-                },
-                contact::ContactForm::MeanSquared,
-            )
+            (p.ecfit_mask_form(), contact::ContactForm::MeanSquared)
         } else {
             (
                 mask_loss::MaskLossForm::Hopgpu,

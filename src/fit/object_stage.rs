@@ -187,17 +187,12 @@ impl ObjectStage {
             // (s − 1)² on the linear scale; the centroid distance over the frame's height, an
             // empty silhouette's centroid at the frame's centre (EC-fit's conventions).
             reference[LOG_SCALE] = 1.0;
-            let sc = p.window.scale();
-            let [fw, fh] = p.frame_size.map(|x| x as f32);
             (
                 RigidOptions {
                     scale: rigid_kernel::Scale::Linear,
                     template: rigid_kernel::Template::PerHypothesis,
                 },
-                mask_loss::MaskLossForm::EcFit {
-                    centroid_norm: fh * sc,
-                    empty_centroid: [(fh / 2.0 - p.window.y0) * sc, (fw / 2.0 - p.window.x0) * sc],
-                },
+                p.ecfit_mask_form(),
                 contact::ContactForm::MeanSquared,
             )
         } else {

@@ -545,6 +545,30 @@ impl Problem {
         Ok(())
     }
 
+    /// Published EC-fit's centroid constants in this window, in its render pixels: the length
+    /// the centroid distance is divided by (the frame's height) and an empty silhouette's
+    /// centroid (the frame's centre), (row, col).
+    pub fn ecfit_centroid_constants(&self) -> (f32, [f32; 2]) {
+        let sc = self.window.scale();
+        let [fw, fh] = self.frame_size.map(|x| x as f32);
+        (
+            fh * sc,
+            [
+                (fh / 2.0 - self.window.y0) * sc,
+                (fw / 2.0 - self.window.x0) * sc,
+            ],
+        )
+    }
+
+    /// Published EC-fit's mask-loss form in this window ([`Self::ecfit_centroid_constants`]).
+    pub fn ecfit_mask_form(&self) -> crate::kernels::mask_loss::MaskLossForm {
+        let (centroid_norm, empty_centroid) = self.ecfit_centroid_constants();
+        crate::kernels::mask_loss::MaskLossForm::EcFit {
+            centroid_norm,
+            empty_centroid,
+        }
+    }
+
     /// Hypotheses fitted at once.
     pub fn batch(&self) -> usize {
         self.init_names.len()

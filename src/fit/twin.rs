@@ -29,6 +29,29 @@ fn weighted_mask_loss(
     (li, lc, g)
 }
 
+/// EC-fit's mask loss in `p`'s window ([`Problem::ecfit_centroid_constants`]): (L_iou, L_c,
+/// ∂(w_iou L_iou + w_c L_c)/∂α).
+fn ecfit_mask_loss(
+    p: &Problem,
+    weights: (f64, f64),
+    alpha: &[f64],
+    target: &[f32],
+    hand: &[f32],
+    occ: &[f32],
+) -> (f64, f64, Vec<f64>) {
+    let (centroid_norm, empty_centroid) = p.ecfit_centroid_constants();
+    mask_loss::cpu::mask_loss_ec_fit(
+        p.soft.width,
+        weights,
+        centroid_norm as f64,
+        empty_centroid.map(|x| x as f64),
+        alpha,
+        target,
+        hand,
+        occ,
+    )
+}
+
 /// The hand's signed-distance grid as the GPU built it ([N × 4] rows, column 0 = ψ).
 pub struct GridRef<'a> {
     /// The grid's geometry.
@@ -133,16 +156,9 @@ pub fn object_loss_ecfit(
     let v32: Vec<f32> = verts.iter().map(|&x| x as f32).collect();
     let (alpha, _) = soft_silhouette(&p.soft, &v32, &p.object_faces, None);
     let (wi, wc) = (w.object_mask as f64, w.object_centroid as f64);
-    let sc = p.window.scale() as f64;
-    let [fw, fh] = p.frame_size.map(|x| x as f64);
-    let (li, lcen, g_alpha) = mask_loss::cpu::mask_loss_ec_fit(
-        p.soft.width,
+    let (li, lcen, g_alpha) = ecfit_mask_loss(
+        p,
         (wi, wc),
-        fh * sc,
-        [
-            (fh / 2.0 - p.window.y0 as f64) * sc,
-            (fw / 2.0 - p.window.x0 as f64) * sc,
-        ],
         &alpha,
         &p.object_target,
         &p.hand_target,
@@ -222,21 +238,7 @@ pub fn hand_loss(
     let none = vec![0.0f32; alpha.len()];
     let (wi, wc) = (w.hand_mask as f64, w.hand_centroid as f64);
     let (li, lc, g_alpha) = if ecfit {
-        let sc = p.window.scale() as f64;
-        let [fw, fh] = p.frame_size.map(|x| x as f64);
-        mask_loss::cpu::mask_loss_ec_fit(
-            p.soft.width,
-            (wi, wc),
-            fh * sc,
-            [
-                (fh / 2.0 - p.window.y0 as f64) * sc,
-                (fw / 2.0 - p.window.x0 as f64) * sc,
-            ],
-            &alpha,
-            &p.hand_target,
-            &none,
-            &none,
-        )
+        ecfit_mask_loss(p, (wi, wc), &alpha, &p.hand_target, &none, &none)
     } else {
         weighted_mask_loss(
             p.soft.width,
