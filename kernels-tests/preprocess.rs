@@ -211,3 +211,136 @@ fn bad_descriptions_and_shapes_are_errors_naming_the_field() {
         "{msg}"
     );
 }
+
+/// Runs the batched kernel on `images` (concatenated RGB8) with a NaN-poisoned output.
+fn gpu_boxes(
+    d: &preprocess::BoxCropDesc,
+    images: &[u8],
+    crops: &[preprocess::BoxCrop],
+) -> Vec<f32> {
+    let packed = preprocess::pack_rgb8(images);
+    let ti = upload("images", &[d.images, d.height, d.width], &packed);
+    let table = preprocess::pack_boxes(d, crops).expect("boxes");
+    let tb = upload("boxes", &[d.items, preprocess::BOX_WORDS], &table);
+    let out = poisoned("crops", &[d.items, 3, d.out_h, d.out_w]);
+    run_one(&out, |p, o| {
+        let iv = p.external(&ti);
+        let bv = p.external(&tb);
+        preprocess::crop_boxes_normalize(p, d, iv, bv, o)
+    })
+}
+
+#[test]
+fn batched_boxes_match_twin_and_the_single_crop_kernel_mirrored_and_missing() {
+    use preprocess::{BoxCrop, BoxCropDesc};
+    let mut rng = Rng::new(142);
+    for &(w, h, oh, ow) in &[
+        (7usize, 5usize, 3usize, 1usize),
+        (33, 257, 9, 7),
+        (64, 48, 33, 24),
+    ] {
+        let images = 3;
+        let rgb: Vec<u8> = (0..images)
+            .flat_map(|_| random_rgb(&mut rng, w, h))
+            .collect();
+        let (wf, hf) = (w as f32, h as f32);
+        let crops = [
+            BoxCrop {
+                image: 0,
+                rect: Some([0.21 * wf, 0.13 * hf, 0.55 * wf, 0.7 * hf]),
+                mirror: false,
+            },
+            BoxCrop {
+                image: 2,
+                rect: Some([-0.3 * wf, 0.4 * hf, 1.1 * wf, 0.9 * hf]),
+                mirror: true,
+            },
+            BoxCrop {
+                image: 1,
+                rect: None,
+                mirror: false,
+            },
+            BoxCrop {
+                image: 1,
+                rect: Some([0.37 * wf + 0.13, 0.41 * hf - 0.07, 2.5, 1.75]),
+                mirror: true,
+            },
+            BoxCrop {
+                image: 2,
+                rect: Some([0.0, 0.0, wf, hf]),
+                mirror: false,
+            },
+        ];
+        let d = BoxCropDesc::imagenet(w, h, images, crops.len(), oh, ow);
+        let got = gpu_boxes(&d, &rgb, &crops);
+        let what = format!("{w}x{h} -> {oh}x{ow}");
+        assert_close(
+            &what,
+            &got,
+            &cpu::crop_boxes_normalize(&d, &rgb, &crops),
+            1e-5,
+        );
+        // Each item against the single-crop GPU kernel on its own image: the same pixels,
+        // the columns reversed when mirrored, zeros for the missing box.
+        let n = oh * ow;
+        for (k, c) in crops.iter().enumerate() {
+            let item = &got[k * 3 * n..(k + 1) * 3 * n];
+            let Some(r) = c.rect else {
+                assert!(
+                    item.iter().all(|&v| v == 0.0),
+                    "{what}: missing box {k} not zero"
+                );
+                continue;
+            };
+            let one = &rgb[c.image * w * h * 3..(c.image + 1) * w * h * 3];
+            let single = gpu_run(&CropDesc::imagenet(w, h, r, oh, ow), one);
+            let want: Vec<f32> = if c.mirror {
+                single
+                    .chunks_exact(ow)
+                    .flat_map(|row| row.iter().rev().copied())
+                    .collect()
+            } else {
+                single
+            };
+            assert_eq!(
+                item,
+                &want[..],
+                "{what}: item {k} differs from the single-crop kernel"
+            );
+        }
+    }
+}
+
+#[test]
+fn batched_boxes_refuse_bad_tables() {
+    use preprocess::{BoxCrop, BoxCropDesc};
+    let d = BoxCropDesc::imagenet(8, 8, 2, 2, 4, 4);
+    let ok = BoxCrop {
+        image: 0,
+        rect: Some([0.0, 0.0, 4.0, 4.0]),
+        mirror: false,
+    };
+    let e = preprocess::pack_boxes(&d, &[ok]).unwrap_err().to_string();
+    assert!(e.contains("crop boxes") && e.contains('2'), "{e}");
+    let far = BoxCrop { image: 2, ..ok };
+    let e = preprocess::pack_boxes(&d, &[ok, far])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("crop 1") && e.contains("image index 2"), "{e}");
+    let nan = BoxCrop {
+        rect: Some([0.0, f32::NAN, 4.0, 4.0]),
+        ..ok
+    };
+    let e = preprocess::pack_boxes(&d, &[nan, ok])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("crop 0") && e.contains("y0"), "{e}");
+    let empty = BoxCrop {
+        rect: Some([0.0, 0.0, 0.0, 4.0]),
+        ..ok
+    };
+    let e = preprocess::pack_boxes(&d, &[ok, empty])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("crop 1") && e.contains("crop_w"), "{e}");
+}

@@ -67,3 +67,65 @@ fn crop_resize_normalize(@builtin(workgroup_id) wg: vec3<u32>,
     out[p.n + i] = o.y;
     out[2u * p.n + i] = o.z;
 }
+
+// ---------------------------------------------------------------------------------------------
+// Batched crops from a runtime box table: `crop_boxes_normalize`.
+//   out  [items, 3, out_h, out_w]   item k reads image `image` of its box row
+//   imgs [images, h, w]             packed RGB8 words
+//   box  [items, 12] words:         ax_int (i32), ay_int (i32), ax_frac, ay_frac, sx_hi, sx_lo,
+//                                   sy_hi, sy_lo (f32), flags (u32: 1 = mirror horizontally,
+//                                   2 = valid), image index (u32), 2 unused
+// A mirrored item reads output column out_w − 1 − ox's source: the mirror image of the crop
+// about its box's vertical centre line. An invalid item (no box) writes zeros.
+
+struct BoxParams {
+    w: u32, h: u32, out_w: u32, out_h: u32,
+    n: u32, items: u32, images: u32, _pad: u32,
+    mean_r: f32, mean_g: f32, mean_b: f32, _pad1: f32,
+    std_r: f32, std_g: f32, std_b: f32, _pad2: f32,
+}
+
+@group(0) @binding(0) var<uniform> bp: BoxParams;
+@group(0) @binding(3) var<storage, read> boxes: array<u32>;
+
+fn pixel_of(base: u32, x: i32, y: i32) -> u32 {
+    if (x < 0 || y < 0 || x >= i32(bp.w) || y >= i32(bp.h)) { return 0u; }
+    return img[base + u32(y) * bp.w + u32(x)];
+}
+
+@compute @workgroup_size(256)
+fn crop_boxes_normalize(@builtin(workgroup_id) wg: vec3<u32>,
+                        @builtin(num_workgroups) nwg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let g = (wg.y * nwg.x + wg.x) * 256u + lid;
+    if (g >= bp.n * bp.items) { return; }
+    let k = g / bp.n;
+    let i = g % bp.n;
+    let b = k * 12u;
+    let flags = boxes[b + 8u];
+    let o0 = k * 3u * bp.n + i;
+    if ((flags & 2u) == 0u) {
+        out[o0] = 0.0;
+        out[o0 + bp.n] = 0.0;
+        out[o0 + 2u * bp.n] = 0.0;
+        return;
+    }
+    let image = min(boxes[b + 9u], bp.images - 1u);
+    let base = image * bp.w * bp.h;
+    var ox = i % bp.out_w;
+    if ((flags & 1u) != 0u) { ox = bp.out_w - 1u - ox; }
+    let oy = i / bp.out_w;
+    let tx = tap(ox, bitcast<i32>(boxes[b]), bitcast<f32>(boxes[b + 2u]),
+                 bitcast<f32>(boxes[b + 4u]), bitcast<f32>(boxes[b + 5u]));
+    let ty = tap(oy, bitcast<i32>(boxes[b + 1u]), bitcast<f32>(boxes[b + 3u]),
+                 bitcast<f32>(boxes[b + 6u]), bitcast<f32>(boxes[b + 7u]));
+    let top = mix(rgb(pixel_of(base, tx.i, ty.i)), rgb(pixel_of(base, tx.i + 1, ty.i)), tx.t);
+    let bot = mix(rgb(pixel_of(base, tx.i, ty.i + 1)), rgb(pixel_of(base, tx.i + 1, ty.i + 1)), tx.t);
+    let v = mix(top, bot, ty.t);
+    let mean = vec3<f32>(bp.mean_r, bp.mean_g, bp.mean_b);
+    let sd = vec3<f32>(bp.std_r, bp.std_g, bp.std_b);
+    let o = (v / 255.0 - mean) / sd;
+    out[o0] = o.x;
+    out[o0 + bp.n] = o.y;
+    out[o0 + 2u * bp.n] = o.z;
+}

@@ -259,6 +259,229 @@ pub fn crop_resize_normalize(
     plan.dispatch(&SPEC, &[], &p, &[out, image], g)
 }
 
+const BOX_SPEC: KernelSpec = KernelSpec {
+    family: "preprocess",
+    source: SOURCE,
+    entry: "crop_boxes_normalize",
+    bindings: &[
+        Access::Uniform,
+        Access::ReadWrite,
+        Access::Read,
+        Access::Read,
+    ],
+};
+
+/// Words per row of a box table ([`pack_boxes`]).
+pub const BOX_WORDS: usize = 12;
+
+/// One item of a batched crop: a box in one of the batch's images, optionally mirrored, or no
+/// box at all (the item's output is then all zeros, e.g. HOPformer's crop of a missing hand).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoxCrop {
+    /// Index of the image in the batch the box is in.
+    pub image: usize,
+    /// `[x0, y0, w, h]` in pixels (pixel i covers [i, i + 1)), or `None` for an all-zero item.
+    pub rect: Option<[f32; 4]>,
+    /// Mirror the crop horizontally (output column ox shows what column out_w − 1 − ox
+    /// would): WiLoR's and HOPformer's left-hand crops.
+    pub mirror: bool,
+}
+
+/// What [`crop_boxes_normalize`] is compiled for; the boxes themselves are a runtime tensor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoxCropDesc {
+    /// Width W of every image (pixels).
+    pub width: usize,
+    /// Height H of every image (pixels).
+    pub height: usize,
+    /// Images in the batch.
+    pub images: usize,
+    /// Crops (rows of the box table).
+    pub items: usize,
+    /// Output height (pixels).
+    pub out_h: usize,
+    /// Output width (pixels).
+    pub out_w: usize,
+    /// Per-channel mean (R, G, B) of values in [0, 1].
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation (R, G, B), each > 0.
+    pub std: [f32; 3],
+}
+
+impl BoxCropDesc {
+    /// `items` crops of `images` images of `width × height`, ImageNet-normalised, at
+    /// `out_h × out_w`.
+    pub fn imagenet(
+        width: usize,
+        height: usize,
+        images: usize,
+        items: usize,
+        out_h: usize,
+        out_w: usize,
+    ) -> BoxCropDesc {
+        BoxCropDesc {
+            width,
+            height,
+            images,
+            items,
+            out_h,
+            out_w,
+            mean: IMAGENET_MEAN,
+            std: IMAGENET_STD,
+        }
+    }
+
+    /// Checks sizes and normalisation (through the single-crop checks, on a unit box).
+    pub fn validate(&self) -> Result<()> {
+        self.single([0.0, 0.0, 1.0, 1.0]).validate()?;
+        for (name, v) in [("images", self.images), ("items", self.items)] {
+            if v == 0 {
+                return Err(Error::Invalid(format!(
+                    "crop_boxes_normalize: `{name}` is 0; it must be at least 1"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The single-crop description of one box (for its checks and the twin).
+    pub fn single(&self, rect: [f32; 4]) -> CropDesc {
+        CropDesc {
+            width: self.width,
+            height: self.height,
+            x0: rect[0],
+            y0: rect[1],
+            crop_w: rect[2],
+            crop_h: rect[3],
+            out_h: self.out_h,
+            out_w: self.out_w,
+            mean: self.mean,
+            std: self.std,
+        }
+    }
+}
+
+/// The box table of `crops` for `d` ([`BOX_WORDS`] words per crop, as f32 bit patterns;
+/// upload with shape `[items, 12]`). Every box is checked like a single crop
+/// ([`CropDesc::validate`]); an error names the item. Image indices must be below
+/// `d.images`, and there must be exactly `d.items` crops.
+pub fn pack_boxes(d: &BoxCropDesc, crops: &[BoxCrop]) -> Result<Vec<f32>> {
+    if crops.len() != d.items {
+        return Err(Error::shape(
+            "crop boxes",
+            format!("{} boxes (the plan's crops)", d.items),
+            format!("{}", crops.len()),
+        ));
+    }
+    let mut w = Vec::with_capacity(crops.len() * BOX_WORDS);
+    for (k, c) in crops.iter().enumerate() {
+        if c.image >= d.images {
+            return Err(Error::Invalid(format!(
+                "crop {k}: image index {} but the batch has {} image(s)",
+                c.image, d.images
+            )));
+        }
+        let mut row = [0u32; BOX_WORDS];
+        if let Some(r) = c.rect {
+            d.single(r)
+                .validate()
+                .map_err(|e| Error::Invalid(format!("crop {k}: {e}")))?;
+            let ax = axis(r[0], r[2], d.out_w);
+            let ay = axis(r[1], r[3], d.out_h);
+            row = [
+                ax.int as u32,
+                ay.int as u32,
+                ax.frac.to_bits(),
+                ay.frac.to_bits(),
+                ax.s_hi.to_bits(),
+                ax.s_lo.to_bits(),
+                ay.s_hi.to_bits(),
+                ay.s_lo.to_bits(),
+                2 | c.mirror as u32,
+                c.image as u32,
+                0,
+                0,
+            ];
+        }
+        w.extend(row.iter().map(|&x| f32::from_bits(x)));
+    }
+    Ok(w)
+}
+
+/// Batched crop → resize → normalise with the boxes in a runtime tensor, so one plan serves
+/// every frame of a video: `images` [images · H · W] packed words ([`pack_rgb8`] per image,
+/// concatenated), `boxes` [items, 12] from [`pack_boxes`] → `out` [items, 3, out_h, out_w].
+/// Item k is exactly [`crop_resize_normalize`] of its box in its image (mirrored if asked),
+/// or zeros when it has no box.
+pub fn crop_boxes_normalize(
+    plan: &mut PlanBuilder,
+    d: &BoxCropDesc,
+    images: Value,
+    boxes: Value,
+    out: Value,
+) -> Result<()> {
+    d.validate()?;
+    for (v, what) in [(images, "packed images"), (boxes, "crop boxes")] {
+        if plan.dtype(v) != DType::F32 {
+            return Err(Error::Invalid(format!(
+                "{what} `{}` must be a 32-bit (f32-typed) tensor, it is {:?}",
+                plan.name(v),
+                plan.dtype(v)
+            )));
+        }
+    }
+    let u = check_u32;
+    let pixels = d
+        .width
+        .checked_mul(d.height)
+        .and_then(|p| p.checked_mul(d.images))
+        .ok_or_else(|| Error::Invalid("crop_boxes_normalize: image batch overflows".into()))?;
+    u("image words (images · width · height)", pixels)?;
+    check_numel(
+        plan,
+        images,
+        &format!(
+            "packed images ({} × {}×{} words)",
+            d.images, d.width, d.height
+        ),
+        pixels,
+    )?;
+    let table = d.items.saturating_mul(BOX_WORDS);
+    check_numel(plan, boxes, &format!("crop boxes [{}, 12]", d.items), table)?;
+    let n = d.out_h.saturating_mul(d.out_w);
+    let total = u(
+        "output elements (items · 3 · out_h · out_w)",
+        n.saturating_mul(3).saturating_mul(d.items),
+    )?;
+    check_numel(
+        plan,
+        out,
+        &format!("crops [{}, 3, {}, {}]", d.items, d.out_h, d.out_w),
+        total as usize,
+    )?;
+    let f = f32::to_bits;
+    let p = words(&[
+        u("image width", d.width)?,
+        u("image height", d.height)?,
+        u("out_w", d.out_w)?,
+        u("out_h", d.out_h)?,
+        u("output pixels", n)?,
+        u("items", d.items)?,
+        u("images", d.images)?,
+        0,
+        f(d.mean[0]),
+        f(d.mean[1]),
+        f(d.mean[2]),
+        0,
+        f(d.std[0]),
+        f(d.std[1]),
+        f(d.std[2]),
+        0,
+    ]);
+    let g = grid(plan, n * d.items, 256)?;
+    plan.dispatch(&BOX_SPEC, &[], &p, &[out, images, boxes], g)
+}
+
 /// Packs interleaved RGB8 bytes (row-major, `R G B R G B ...`) into the kernel's words: one u32
 /// per pixel, R in the low byte, then G, then B, stored as f32 bit patterns (tensors are
 /// f32-typed; upload the result with shape `[H, W]`). A trailing partial pixel is packed with
@@ -276,6 +499,36 @@ pub fn pack_rgb8(img: &[u8]) -> Vec<f32> {
 /// CPU twin (f64).
 pub mod cpu {
     use super::CropDesc;
+
+    /// Twin of [`super::crop_boxes_normalize`]: `images` holds every image's interleaved RGB8
+    /// bytes one after the other; each crop is [`crop_resize_normalize`] of its box, its
+    /// columns reversed when mirrored, or zeros without a box.
+    pub fn crop_boxes_normalize(
+        d: &super::BoxCropDesc,
+        images: &[u8],
+        crops: &[super::BoxCrop],
+    ) -> Vec<f32> {
+        let bytes = d.width * d.height * 3;
+        let n = d.out_h * d.out_w;
+        let mut out = Vec::with_capacity(crops.len() * 3 * n);
+        for c in crops {
+            let Some(r) = c.rect else {
+                out.extend(std::iter::repeat_n(0.0, 3 * n));
+                continue;
+            };
+            let img = images.get(c.image * bytes..).unwrap_or(&[]);
+            let img = &img[..bytes.min(img.len())];
+            let x = crop_resize_normalize(&d.single(r), img);
+            if c.mirror {
+                for row in x.chunks_exact(d.out_w) {
+                    out.extend(row.iter().rev());
+                }
+            } else {
+                out.extend(x);
+            }
+        }
+        out
+    }
 
     /// Crop → bilinear resize → normalise of `rgb` (interleaved RGB8, W·H·3 bytes, row-major)
     /// → [1, 3, out_h, out_w] channels-first. Taps outside the image (or past the end of a short
