@@ -35,6 +35,7 @@ mod plan;
 mod ply;
 mod preprocess;
 mod prior;
+mod protocol;
 mod resize;
 mod rigid;
 mod rotations;

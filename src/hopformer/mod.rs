@@ -4,6 +4,7 @@
 pub mod dinov2;
 pub mod head;
 pub mod model;
+pub mod protocol;
 pub mod weights;
 pub mod wilor;
 

@@ -13,12 +13,13 @@ use serde::{Deserialize, Serialize};
 use super::bounds::{MAX_CLASSES, MAX_IMAGE_SIDE, MAX_PARAMETERS};
 use super::dinov2::{Dinov2, Dinov2Config};
 use super::head::{HeadConfig, HeadOutputs, HopformerHead, TOKEN_HEADS};
+use super::protocol::{hand_square, hand_view_rect, Frame, Intrinsics, PlanSpec, Protocol};
 use super::wilor::{WilorVit, WilorVitConfig};
 use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::{HandPose, ManoInputs, ManoLayer, ManoModel};
 use crate::kernels::layout::{self, Block, CopyDesc};
-use crate::kernels::preprocess::{self, CropDesc};
+use crate::kernels::preprocess::{self, BoxCrop, BoxCropDesc, BOX_WORDS};
 use crate::kernels::{camera, softmax};
 use crate::nn::{Loader, WeightStore};
 use crate::object::pose::{ObjectPoseInputs, ObjectPoser, ObjectRotation};
@@ -140,35 +141,47 @@ pub struct Hopformer {
 pub struct InferenceValues {
     /// The raw head outputs.
     pub head: HeadOutputs,
-    /// Class probabilities [1, num_classes] (softmax of the class logits).
+    /// Class probabilities [B, num_classes] (softmax of the class logits).
     pub class_probs: Value,
-    /// Right, left: MANO vertices [1, 778, 3] (camera frame, metres).
+    /// Right, left: MANO vertices [B, 778, 3] (camera frame, metres).
     pub hand_vertices: [Value; 2],
-    /// Right, left: 21 keypoints [1, 21, 3] (camera frame, metres, OpenPose order).
+    /// Right, left: 21 keypoints [B, 21, 3] (camera frame, metres, OpenPose order).
     pub hand_keypoints: [Value; 2],
-    /// Right, left: translation [1, 3] from the weak-perspective camera (camera frame, metres).
+    /// Right, left: translation [B, 3] (HOPformer's `cam_t`) from the weak-perspective camera (camera frame, metres).
     pub hand_translation: [Value; 2],
-    /// Object translation [1, 3] from its weak-perspective camera (camera frame, metres).
+    /// Object translation [B, 3] (`cam_t`) from its weak-perspective camera (camera frame, metres).
     pub object_translation: Value,
-    /// Per class: posed template vertices [1, V, 3].
+    /// Per class: posed template vertices [B, V, 3].
     pub object_vertices: Vec<Value>,
-    /// Image-pixel projections of the right/left hand keypoints [1, 21, 2].
+    /// Image-pixel projections (the frame's intrinsics) of the right/left hand keypoints
+    /// [B, 21, 2].
     pub hand_keypoints_2d: [Value; 2],
 }
 
-/// A compiled forward for one image size and crop; rewrite the image with
-/// [`InferencePlan::set_image`] and run again.
+/// A compiled forward for one frame size, batch and protocol; write frames with
+/// [`InferencePlan::set_frames`] (or [`InferencePlan::set_image`]) and run again.
 pub struct InferencePlan {
     /// The compiled plan.
     pub plan: Plan,
     /// The values it keeps, to [`InferencePlan::read`] after a run.
     pub values: InferenceValues,
-    image: Tensor,
+    images: Tensor,
+    object_boxes: Tensor,
+    hand_boxes: Tensor,
+    hand_crop: BoxCropDesc,
+    hand_view: (usize, usize),
+    /// What the plan was compiled for.
+    pub spec: PlanSpec,
+    /// The frame's camera used for the 2D projections (given, or implied by the config's
+    /// focal length at the object square).
+    pub frame_intrinsics: Intrinsics,
+    /// That camera rescaled to the object view (`object_input`² pixels): HOPformer's K.
+    pub view_intrinsics: Intrinsics,
     /// Image width in pixels the plan was compiled for.
     pub width: usize,
     /// Image height in pixels the plan was compiled for.
     pub height: usize,
-    /// The crop square in image pixels: (x0, y0, side).
+    /// The object view's square in image pixels: (x0, y0, side).
     pub crop: (f32, f32, f32),
 }
 
@@ -216,7 +229,8 @@ impl Hopformer {
         })
     }
 
-    /// Compiles the forward for a `width × height` image and a square crop `(x0, y0, side)`.
+    /// Compiles the forward for a `width × height` image and a square crop `(x0, y0, side)`
+    /// shared by both views, batch 1 ([`Protocol::SharedCrop`]).
     pub fn plan(
         &self,
         gpu: &Gpu,
@@ -224,47 +238,57 @@ impl Hopformer {
         height: usize,
         crop: (f32, f32, f32),
     ) -> Result<InferencePlan> {
-        let c = &self.config;
-        let image = gpu.zeros("image (packed RGB8)", &[height * width])?;
-        let mut p = PlanBuilder::new(gpu);
-        let img = p.external(&image);
-        let (x0, y0, side) = crop;
-        // Object view: the crop square at object_input².
-        let s = c.object_input;
-        let obj_px = p.temp("object_pixels", &[1, 3, s, s])?;
-        preprocess::crop_resize_normalize(
-            &mut p,
-            &CropDesc::imagenet(width, height, [x0, y0, side, side], s, s),
-            img,
-            obj_px,
-        )?;
-        // Hand view: the crop square at img_h², keeping its central img_w columns.
-        let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
-        let cut = (hh - hw) as f32 / 2.0 * side / hh as f32;
-        let hand_px = p.temp("hand_pixels", &[1, 3, hh, hw])?;
-        preprocess::crop_resize_normalize(
-            &mut p,
-            &CropDesc::imagenet(
+        self.plan_with(
+            gpu,
+            &PlanSpec {
                 width,
                 height,
-                [x0 + cut, y0, side * hw as f32 / hh as f32, side],
-                hh,
-                hw,
-            ),
-            img,
-            hand_px,
-        )?;
+                batch: 1,
+                protocol: Protocol::SharedCrop { crop },
+            },
+        )
+    }
+
+    /// Compiles the forward for `spec.batch` frames of `spec.width × spec.height` under
+    /// `spec.protocol`: one plan, one submit per batch; frames go in with
+    /// [`InferencePlan::set_frames`] (hand boxes are runtime inputs, so one plan serves every
+    /// frame of a video).
+    pub fn plan_with(&self, gpu: &Gpu, spec: &PlanSpec) -> Result<InferencePlan> {
+        spec.check()?;
+        let c = &self.config;
+        let (width, height, b) = (spec.width, spec.height, spec.batch);
+        let pixels = width.checked_mul(height).and_then(|n| n.checked_mul(b));
+        let pixels = pixels.ok_or_else(|| Error::Invalid("frame batch overflows".into()))?;
+        let images = gpu.zeros("frames (packed RGB8)", &[pixels])?;
+        let s = c.object_input;
+        let square = spec.object_square();
+        let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
+        let crops = spec.hand_crops();
+        let object_crop = BoxCropDesc::imagenet(width, height, b, b, s, s);
+        let hand_crop = BoxCropDesc::imagenet(width, height, b, b * crops, hh, hw);
+        object_crop.validate()?;
+        hand_crop.validate()?;
+        let object_boxes = gpu.zeros("object view boxes", &[b, BOX_WORDS])?;
+        let hand_boxes = gpu.zeros("hand view boxes", &[b * crops, BOX_WORDS])?;
+        let mut p = PlanBuilder::new(gpu);
+        let img = p.external(&images);
+        let obj_px = p.temp("object_pixels", &[b, 3, s, s])?;
+        let ob = p.external(&object_boxes);
+        preprocess::crop_boxes_normalize(&mut p, &object_crop, img, ob, obj_px)?;
+        let hand_px = p.temp("hand_pixels", &[b * crops, 3, hh, hw])?;
+        let hb = p.external(&hand_boxes);
+        preprocess::crop_boxes_normalize(&mut p, &hand_crop, img, hb, hand_px)?;
         // Backbones: DINOv2's patch tokens (after its final norm) and WiLoR's hand tokens.
         let hidden = self.object.forward(&mut p, obj_px)?;
         let o = &c.object_backbone;
         let n = c.head.object_tokens;
         let t_all = 1 + o.num_register_tokens + n;
-        let obj_tokens = p.temp("object_tokens", &[1, n, o.hidden_size])?;
+        let obj_tokens = p.temp("object_tokens", &[b, n, o.hidden_size])?;
         let d = o.hidden_size;
         layout::copy2d(
             &mut p,
             &CopyDesc {
-                batch: 1,
+                batch: b,
                 rows: n,
                 cols: d,
                 from: Block {
@@ -281,9 +305,24 @@ impl Hopformer {
             hidden,
             obj_tokens,
         )?;
-        let hand_tokens = self.hand.forward(&mut p, hand_px)?;
+        let per_crop = self.hand.forward(&mut p, hand_px)?;
+        // [B · crops, S, D] in (frame, side) order is [B, crops · S, D]: each frame's right
+        // tokens, then its left tokens.
+        let hand_tokens = if crops == 1 {
+            per_crop
+        } else {
+            let sh = p.shape(per_crop).to_vec();
+            let joined = p.temp("hand_tokens (right | left)", &[b, crops * sh[1], sh[2]])?;
+            layout::copy2d(
+                &mut p,
+                &CopyDesc::flat(sh.iter().product()),
+                per_crop,
+                joined,
+            )?;
+            joined
+        };
         let head = self.head.forward(&mut p, obj_tokens, hand_tokens)?;
-        let class_probs = p.temp("class_probs", &[1, c.head.num_classes])?;
+        let class_probs = p.temp("class_probs", &[b, c.head.num_classes])?;
         softmax::softmax(&mut p, head.class_logits, 1.0, class_probs)?;
         let idx = |name: &str| {
             TOKEN_HEADS
@@ -292,40 +331,40 @@ impl Hopformer {
                 .expect("head name")
         };
         let res = s as f32;
+        let frame_k = spec.frame_intrinsics(c.focal_length, s);
+        let view_k = frame_k.rescaled(square, s);
+        // ARCTIC's weak-perspective → translation uses the mean focal of the view's K.
+        let focal = (view_k.fx + view_k.fy) / 2.0;
         let mut hand_vertices = Vec::new();
         let mut hand_keypoints = Vec::new();
         let mut hand_translation = Vec::new();
         let mut hand_keypoints_2d = Vec::new();
         for (side_i, prefix) in ["right", "left"].iter().enumerate() {
             let pose = head.tokens[idx(&format!("{prefix}_pose"))];
-            let go = p.temp(&format!("{prefix}.global_orient"), &[1, 6])?;
-            let hp = p.temp(&format!("{prefix}.hand_pose"), &[1, 90])?;
-            layout::copy2d(&mut p, &CopyDesc::flat(6), pose, go)?;
-            layout::copy2d(
-                &mut p,
-                &CopyDesc {
-                    batch: 1,
-                    rows: 1,
-                    cols: 90,
-                    from: Block {
-                        off: 6,
-                        batch_stride: 96,
-                        row_stride: 96,
-                    },
-                    to: Block {
-                        off: 0,
-                        batch_stride: 90,
-                        row_stride: 90,
-                    },
+            let go = p.temp(&format!("{prefix}.global_orient"), &[b, 6])?;
+            let hp = p.temp(&format!("{prefix}.hand_pose"), &[b, 90])?;
+            let part = |off: usize, cols: usize| CopyDesc {
+                batch: b,
+                rows: 1,
+                cols,
+                from: Block {
+                    off,
+                    batch_stride: 96,
+                    row_stride: 96,
                 },
-                pose,
-                hp,
-            )?;
-            let transl = p.temp(&format!("{prefix}.translation"), &[1, 3])?;
+                to: Block {
+                    off: 0,
+                    batch_stride: cols,
+                    row_stride: cols,
+                },
+            };
+            layout::copy2d(&mut p, &part(0, 6), pose, go)?;
+            layout::copy2d(&mut p, &part(6, 90), pose, hp)?;
+            let transl = p.temp(&format!("{prefix}.translation"), &[b, 3])?;
             camera::cam_to_translation(
                 &mut p,
                 head.tokens[idx(&format!("{prefix}_cam"))],
-                c.focal_length,
+                focal,
                 res,
                 transl,
             )?;
@@ -335,31 +374,19 @@ impl Hopformer {
                 hand_pose: hp,
                 transl,
             };
-            let out = self.mano[side_i].forward(&mut p, HandPose::Rot6d, true, 1, &inputs)?;
-            let kp2d = p.temp(&format!("{prefix}.keypoints_2d"), &[1, 21, 2])?;
-            // The crop camera's pixels → image pixels: u_img = x0 + u_crop · side / res.
-            let scale = side / res;
-            camera::project(
-                &mut p,
-                out.keypoints,
-                [
-                    c.focal_length * scale,
-                    c.focal_length * scale,
-                    x0 + side / 2.0,
-                    y0 + side / 2.0,
-                ],
-                kp2d,
-            )?;
+            let out = self.mano[side_i].forward(&mut p, HandPose::Rot6d, true, b, &inputs)?;
+            let kp2d = p.temp(&format!("{prefix}.keypoints_2d"), &[b, 21, 2])?;
+            camera::project(&mut p, out.keypoints, frame_k.array(), kp2d)?;
             hand_vertices.push(out.vertices);
             hand_keypoints.push(out.keypoints);
             hand_translation.push(transl);
             hand_keypoints_2d.push(kp2d);
         }
-        let object_translation = p.temp("object.translation", &[1, 3])?;
+        let object_translation = p.temp("object.translation", &[b, 3])?;
         camera::cam_to_translation(
             &mut p,
             head.tokens[idx("object_cam")],
-            c.focal_length,
+            focal,
             res,
             object_translation,
         )?;
@@ -372,7 +399,7 @@ impl Hopformer {
             };
             object_vertices.push(
                 poser
-                    .forward(&mut p, ObjectRotation::Rot6d, 1, &x)?
+                    .forward(&mut p, ObjectRotation::Rot6d, b, &x)?
                     .vertices,
             );
         }
@@ -390,14 +417,48 @@ impl Hopformer {
         for v in values.all() {
             p.keep(v);
         }
-        Ok(InferencePlan {
+        let plan = InferencePlan {
             plan: p.build()?,
             values,
-            image,
+            images,
+            object_boxes,
+            hand_boxes,
+            hand_crop,
+            spec: *spec,
+            hand_view: (hh, hw),
+            frame_intrinsics: frame_k,
+            view_intrinsics: view_k,
             width,
             height,
-            crop,
-        })
+            crop: square,
+        };
+        // The object view's box is the same for every frame: written once.
+        let object: Vec<BoxCrop> = (0..b)
+            .map(|i| BoxCrop {
+                image: i,
+                rect: Some([square.0, square.1, square.2, square.2]),
+                mirror: false,
+            })
+            .collect();
+        gpu.write(
+            &plan.object_boxes,
+            &preprocess::pack_boxes(&object_crop, &object)?,
+        )?;
+        if let Protocol::SharedCrop { crop } = spec.protocol {
+            let rect = hand_view_rect(crop, hh, hw);
+            let hands: Vec<BoxCrop> = (0..b)
+                .map(|i| BoxCrop {
+                    image: i,
+                    rect: Some(rect),
+                    mirror: false,
+                })
+                .collect();
+            gpu.write(
+                &plan.hand_boxes,
+                &preprocess::pack_boxes(&hand_crop, &hands)?,
+            )?;
+        }
+        Ok(plan)
     }
 }
 
@@ -445,17 +506,64 @@ impl InferenceValues {
 }
 
 impl InferencePlan {
-    /// Uploads an RGB8 image of the plan's size.
+    /// Uploads one RGB8 image of the plan's size (a batch-1 plan without hand boxes: the
+    /// shared crop, or HOPformer's protocol with both hands missing).
     pub fn set_image(&self, gpu: &Gpu, rgb: &image::RgbImage) -> Result<()> {
-        let (w, h) = rgb.dimensions();
-        if (w as usize, h as usize) != (self.width, self.height) {
+        self.set_frames(
+            gpu,
+            &[Frame {
+                image: rgb,
+                hands: [None, None],
+            }],
+        )
+    }
+
+    /// Uploads a batch of frames (exactly the plan's batch) and, under HOPformer's protocol,
+    /// their hand crops: the square of each box (× the plan's hand scale), the left one
+    /// mirrored, a missing hand all zeros. Under the shared crop the boxes are ignored.
+    pub fn set_frames(&self, gpu: &Gpu, frames: &[Frame]) -> Result<()> {
+        if frames.len() != self.spec.batch {
             return Err(Error::shape(
-                "input image",
-                format!("{}×{} pixels (the plan's size)", self.width, self.height),
-                format!("{w}×{h}"),
+                "frames",
+                format!("{} (the plan's batch)", self.spec.batch),
+                format!("{}", frames.len()),
             ));
         }
-        gpu.write(&self.image, &preprocess::pack_rgb8(rgb.as_raw()))
+        let mut packed = Vec::with_capacity(self.width * self.height * frames.len());
+        for (t, f) in frames.iter().enumerate() {
+            let (w, h) = f.image.dimensions();
+            if (w as usize, h as usize) != (self.width, self.height) {
+                return Err(Error::shape(
+                    format!("frame {t}"),
+                    format!("{}×{} pixels (the plan's size)", self.width, self.height),
+                    format!("{w}×{h}"),
+                ));
+            }
+            packed.extend(preprocess::pack_rgb8(f.image.as_raw()));
+        }
+        if let Protocol::Hopformer { hand_box_scale, .. } = self.spec.protocol {
+            let (hh, hw) = self.hand_view;
+            let mut crops = Vec::with_capacity(2 * frames.len());
+            for (t, f) in frames.iter().enumerate() {
+                for (side, name) in ["right", "left"].iter().enumerate() {
+                    let rect = match f.hands[side] {
+                        Some(b) => {
+                            let sq = hand_square(b, hand_box_scale, &format!("frame {t}: {name}"))?;
+                            Some(hand_view_rect(sq, hh, hw))
+                        }
+                        None => None,
+                    };
+                    crops.push(BoxCrop {
+                        image: t,
+                        rect,
+                        mirror: side == 1,
+                    });
+                }
+            }
+            let table = preprocess::pack_boxes(&self.hand_crop, &crops)?;
+            gpu.write(&self.hand_boxes, &table)?;
+        }
+        gpu.write(&self.images, &packed)
     }
 
     /// After a run: an error naming the first stage (in pipeline order) whose output holds a
@@ -514,35 +622,78 @@ pub fn cpu_forward(
     height: usize,
     crop: (f32, f32, f32),
 ) -> Result<HostOutputs> {
+    let spec = PlanSpec {
+        width,
+        height,
+        batch: 1,
+        protocol: Protocol::SharedCrop { crop },
+    };
+    cpu_forward_frame(store, c, mano, pool, &spec, rgb, [None, None])
+}
+
+/// The CPU twin of one frame of [`Hopformer::plan_with`]: `rgb` the frame's interleaved RGB8
+/// bytes, `hands` its hand boxes (read under HOPformer's protocol only).
+pub fn cpu_forward_frame(
+    store: &WeightStore,
+    c: &HopformerConfig,
+    mano: [&ManoModel; 2],
+    pool: &TemplatePool,
+    spec: &PlanSpec,
+    rgb: &[u8],
+    hands: [Option<super::protocol::HandBox>; 2],
+) -> Result<HostOutputs> {
     use crate::kernels::{
         camera::cpu as cam, object_pose::cpu as op, object_pose::Hinge, preprocess::cpu as pre,
         softmax::cpu as sm,
     };
-    let (x0, y0, side) = crop;
+    spec.check()?;
+    let (width, height) = (spec.width, spec.height);
     let s = c.object_input;
-    let obj_px = pre::crop_resize_normalize(
-        &CropDesc::imagenet(width, height, [x0, y0, side, side], s, s),
-        rgb,
-    );
+    let square = spec.object_square();
+    let crop_of = |rect| BoxCropDesc::imagenet(width, height, 1, 1, s, s).single(rect);
+    let obj_px =
+        pre::crop_resize_normalize(&crop_of([square.0, square.1, square.2, square.2]), rgb);
     let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
-    let cut = (hh - hw) as f32 / 2.0 * side / hh as f32;
-    let hand_px = pre::crop_resize_normalize(
-        &CropDesc::imagenet(
-            width,
-            height,
-            [x0 + cut, y0, side * hw as f32 / hh as f32, side],
-            hh,
-            hw,
-        ),
-        rgb,
-    );
+    let hand_desc = BoxCropDesc::imagenet(width, height, 1, spec.hand_crops(), hh, hw);
+    let crops: Vec<BoxCrop> = match spec.protocol {
+        Protocol::SharedCrop { crop } => vec![BoxCrop {
+            image: 0,
+            rect: Some(hand_view_rect(crop, hh, hw)),
+            mirror: false,
+        }],
+        Protocol::Hopformer { hand_box_scale, .. } => {
+            let mut v = Vec::new();
+            for (i, name) in ["right", "left"].iter().enumerate() {
+                let rect = match hands[i] {
+                    Some(b) => Some(hand_view_rect(
+                        hand_square(b, hand_box_scale, name)?,
+                        hh,
+                        hw,
+                    )),
+                    None => None,
+                };
+                v.push(BoxCrop {
+                    image: 0,
+                    rect,
+                    mirror: i == 1,
+                });
+            }
+            v
+        }
+    };
+    let hand_px = pre::crop_boxes_normalize(&hand_desc, rgb, &crops);
     let o = &c.object_backbone;
     let hidden = super::dinov2::cpu_forward(store, "object_backbone.", o, &obj_px, 1, s, s)?;
     let n = c.head.object_tokens;
     let first = (1 + o.num_register_tokens) * o.hidden_size;
     let obj_tokens = hidden[first..first + n * o.hidden_size].to_vec();
-    let hand_tokens =
-        super::wilor::cpu_forward(store, "hand_backbone.", &c.hand_backbone, &hand_px, 1)?;
+    let hand_tokens = super::wilor::cpu_forward(
+        store,
+        "hand_backbone.",
+        &c.hand_backbone,
+        &hand_px,
+        crops.len(),
+    )?;
     let s_hand = hand_tokens.len() / c.hand_backbone.dim;
     let (head, logits) = super::head::cpu::forward(
         store,
@@ -560,12 +711,14 @@ pub fn cpu_forward(
             .position(|h| h.0 == name)
             .expect("head name")
     };
+    let view_k = spec.frame_intrinsics(c.focal_length, s).rescaled(square, s);
+    let focal = (view_k.fx + view_k.fy) / 2.0;
     let mut hand_vertices = Vec::new();
     let mut hand_keypoints = Vec::new();
     for (i, prefix) in ["right", "left"].iter().enumerate() {
         let pose = &head[idx(&format!("{prefix}_pose"))];
         let camv = &head[idx(&format!("{prefix}_cam"))];
-        let t = cam::cam_to_translation([camv[0], camv[1], camv[2]], c.focal_length, s as f32);
+        let t = cam::cam_to_translation([camv[0], camv[1], camv[2]], focal, s as f32);
         let h = crate::hand::forward_cpu(
             mano[i],
             HandPose::Rot6d,
@@ -579,7 +732,7 @@ pub fn cpu_forward(
         hand_keypoints.push(h.keypoints.iter().map(|&x| x as f32).collect());
     }
     let ocam = &head[idx("object_cam")];
-    let ot = cam::cam_to_translation([ocam[0], ocam[1], ocam[2]], c.focal_length, s as f32);
+    let ot = cam::cam_to_translation([ocam[0], ocam[1], ocam[2]], focal, s as f32);
     let d6 = &head[idx("object_rot")];
     let rot =
         crate::kernels::rotations::cpu::rot6d_to_matrix(std::array::from_fn(|i| d6[i] as f64))
