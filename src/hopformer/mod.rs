@@ -4,7 +4,9 @@
 pub mod dinov2;
 pub mod head;
 pub mod model;
+pub mod output;
 pub mod protocol;
+pub mod video;
 pub mod weights;
 pub mod wilor;
 

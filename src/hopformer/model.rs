@@ -20,7 +20,7 @@ use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::{HandPose, ManoInputs, ManoLayer, ManoModel};
 use crate::kernels::layout::{self, Block, CopyDesc};
 use crate::kernels::preprocess::{self, BoxCrop, BoxCropDesc, BOX_WORDS};
-use crate::kernels::{camera, softmax};
+use crate::kernels::{camera, rotations, softmax};
 use crate::nn::{Loader, WeightStore};
 use crate::object::pose::{ObjectPoseInputs, ObjectPoser, ObjectRotation};
 use crate::object::TemplatePool;
@@ -153,6 +153,11 @@ pub struct InferenceValues {
     pub object_translation: Value,
     /// Per class: posed template vertices [B, V, 3].
     pub object_vertices: Vec<Value>,
+    /// Right, left: the pose as 16 rotation matrices [B, 16, 3, 3] (global orientation first,
+    /// row-major; the head's 6D through PyTorch3D's `rotation_6d_to_matrix`).
+    pub hand_rotations: [Value; 2],
+    /// Object rotation [B, 3, 3] (row-major, object → camera).
+    pub object_rotation: Value,
     /// Image-pixel projections (the frame's intrinsics) of the right/left hand keypoints
     /// [B, 21, 2].
     pub hand_keypoints_2d: [Value; 2],
@@ -339,6 +344,7 @@ impl Hopformer {
         let mut hand_keypoints = Vec::new();
         let mut hand_translation = Vec::new();
         let mut hand_keypoints_2d = Vec::new();
+        let mut hand_rotations = Vec::new();
         for (side_i, prefix) in ["right", "left"].iter().enumerate() {
             let pose = head.tokens[idx(&format!("{prefix}_pose"))];
             let go = p.temp(&format!("{prefix}.global_orient"), &[b, 6])?;
@@ -375,6 +381,9 @@ impl Hopformer {
                 transl,
             };
             let out = self.mano[side_i].forward(&mut p, HandPose::Rot6d, true, b, &inputs)?;
+            let rot = p.temp(&format!("{prefix}.rotations"), &[b, 16, 3, 3])?;
+            rotations::rot6d_to_matrix(&mut p, pose, rot)?;
+            hand_rotations.push(rot);
             let kp2d = p.temp(&format!("{prefix}.keypoints_2d"), &[b, 21, 2])?;
             camera::project(&mut p, out.keypoints, frame_k.array(), kp2d)?;
             hand_vertices.push(out.vertices);
@@ -382,6 +391,8 @@ impl Hopformer {
             hand_translation.push(transl);
             hand_keypoints_2d.push(kp2d);
         }
+        let object_rotation = p.temp("object.rotation", &[b, 3, 3])?;
+        rotations::rot6d_to_matrix(&mut p, head.tokens[idx("object_rot")], object_rotation)?;
         let object_translation = p.temp("object.translation", &[b, 3])?;
         camera::cam_to_translation(
             &mut p,
@@ -413,6 +424,8 @@ impl Hopformer {
             object_translation,
             object_vertices,
             hand_keypoints_2d: arr2(hand_keypoints_2d),
+            hand_rotations: arr2(hand_rotations),
+            object_rotation,
         };
         for v in values.all() {
             p.keep(v);
@@ -500,7 +513,9 @@ impl InferenceValues {
                 format!("{side} hand 2D keypoints"),
                 self.hand_keypoints_2d[i],
             ));
+            v.push((format!("{side} hand rotations"), self.hand_rotations[i]));
         }
+        v.push(("object rotation".into(), self.object_rotation));
         v
     }
 }
