@@ -47,4 +47,5 @@ mod soft_bin;
 mod softmax;
 mod subdivide;
 mod torch_ckpt;
+mod video;
 mod wilor;

@@ -198,8 +198,8 @@ fn shared_crop_batch_matches_the_twin_and_the_batch_one_plan() {
         .collect();
     plan.set_frames(g, &frames).unwrap();
     plan.plan.run(g).unwrap();
-    for t in 0..2 {
-        check_frame(g, &plan, &s, t, &images[t], [None, None], "shared crop");
+    for (t, image) in images.iter().enumerate() {
+        check_frame(g, &plan, &s, t, image, [None, None], "shared crop");
     }
     // Frame 1 of the batch equals the batch-1 plan on that frame.
     let one = model.plan(g, w, h, crop).unwrap();
