@@ -493,6 +493,9 @@ fn run_frames(a: &Args) -> hopgpu::Result<()> {
             done as f64 / t_run.elapsed().as_secs_f64()
         );
     }
+    if let Some(p) = runner.plan().plan.last_profile() {
+        eprintln!("{}", p.table());
+    }
     let class = class_override.unwrap_or_else(|| majority_class(&preds));
     std::fs::create_dir_all(&a.out).map_err(|e| hopgpu::Error::io(&a.out, e))?;
     let seq = a.out.join("predictions.safetensors");
