@@ -122,6 +122,11 @@ impl WeightStore {
         }
     }
 
+    /// Takes the store apart: `(source, tensors by name, metadata)`, moving the bytes.
+    pub fn into_parts(self) -> (String, HashMap<String, HostTensor>, HashMap<String, String>) {
+        (self.source, self.tensors, self.metadata)
+    }
+
     /// The file (or other source) the tensors came from.
     pub fn source(&self) -> &str {
         &self.source
