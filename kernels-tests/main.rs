@@ -25,6 +25,7 @@ mod mano;
 mod mano_backward;
 mod mask_loss;
 mod matmul;
+mod namemap;
 mod nn;
 mod object;
 mod object_pose;
