@@ -502,8 +502,13 @@ impl NameMap {
     pub fn resolve(name_or_path: &str) -> Result<NameMap> {
         if BUILTIN.iter().any(|(n, _)| *n == name_or_path) {
             Self::builtin(name_or_path)
-        } else {
+        } else if Path::new(name_or_path).exists() {
             Self::open(name_or_path)
+        } else {
+            Err(Error::Invalid(format!(
+                "`{name_or_path}` is neither a built-in name map ({}) nor a file",
+                Self::builtin_names().join(", ")
+            )))
         }
     }
 
