@@ -273,7 +273,7 @@ fn unmapped_and_missing_tensors_are_reported_together() {
             .apply_expecting(store, &swiglu_config().tensor_specs()),
     );
     assert!(
-        e.starts_with("edited.pth through name map built-in name map `dinov2-hub`"),
+        e.starts_with("edited.pth through built-in name map `dinov2-hub`"),
         "{e}"
     );
     for want in [

@@ -17,7 +17,8 @@
 //! | `"include": builtin` (+ `from_prefix`, `to_prefix`) | the rules of a built-in map, its patterns under `from_prefix` and its outputs under `to_prefix` |
 //!
 //! Patterns and targets are literal text with captures: `{n}` (any name) matches a decimal
-//! integer of 1–9 digits, `{*}` (at most once) any non-empty text; a target reuses them. The
+//! integer of 1–9 digits (all the digits in a row), `{*}` (at most once) any non-empty text;
+//! a target reuses them. The
 //! first rule that matches a name decides (after `rewrite`s). Nothing is executed, and every
 //! size is bounded ([`MAX_RULES`], [`MAX_SPLIT_PARTS`], …).
 //!
@@ -269,8 +270,9 @@ impl Pattern {
     }
 }
 
-/// Backtracking match of `tokens` against `name[pos..]`. Adjacent captures are refused at
-/// parse time and there is at most one `{*}`, so the work is at most name length × digits.
+/// Match of `tokens` against `name[pos..]`. Integer captures are possessive and there is at
+/// most one `{*}`, so the only backtracking is over where `{*}` ends: at most
+/// [`MAX_NAME_LEN`] tries of the rest of the pattern (longer names are never matched).
 fn match_from<'n>(tokens: &[Token], name: &'n str, pos: usize, caps: &mut [&'n str]) -> bool {
     let rest = &name[pos..];
     match tokens.split_first() {
@@ -279,18 +281,17 @@ fn match_from<'n>(tokens: &[Token], name: &'n str, pos: usize, caps: &mut [&'n s
             rest.starts_with(l.as_str()) && match_from(more, name, pos + l.len(), caps)
         }
         Some((Token::Int(slot), more)) => {
+            // Possessive: the capture takes every digit in a row (no backtracking into it).
             let digits = rest
                 .bytes()
                 .take(MAX_INT_DIGITS + 1)
                 .take_while(u8::is_ascii_digit)
                 .count();
-            if digits > MAX_INT_DIGITS {
+            if digits == 0 || digits > MAX_INT_DIGITS {
                 return false;
             }
-            (1..=digits).rev().any(|k| {
-                caps[*slot] = &rest[..k];
-                match_from(more, name, pos + k, caps)
-            })
+            caps[*slot] = &rest[..digits];
+            match_from(more, name, pos + digits, caps)
         }
         Some((Token::Rest(slot), more)) => {
             // Every non-empty prefix of the rest, ending on a character boundary.
@@ -728,7 +729,7 @@ impl NameMap {
     fn decide<'m>(&'m self, name: &str) -> Option<(&'m Rule, String, Vec<String>)> {
         let mut cur = name.to_string();
         let mut start = 0;
-        while start < self.rules.len() {
+        while start < self.rules.len() && cur.len() <= MAX_NAME_LEN {
             let hit = self.rules[start..]
                 .iter()
                 .enumerate()
@@ -771,6 +772,14 @@ impl NameMap {
             let Some(t) = tensors.remove(&name) else {
                 continue;
             };
+            if name.len() > MAX_NAME_LEN {
+                let short: String = name.chars().take(64).collect();
+                report.invalid.push(format!(
+                    "`{short}…` ({} bytes): names longer than {MAX_NAME_LEN} bytes are not matched",
+                    name.len()
+                ));
+                continue;
+            }
             let Some((rule, seen_as, caps)) = self.decide(&name) else {
                 report.unmapped.push(name);
                 continue;
@@ -887,8 +896,8 @@ impl NameMap {
         if !crate::io::torch::is_checkpoint(&bytes) {
             return Ok(self.map(WeightStore::from_bytes(&source, &bytes)?));
         }
+        let mut ck = crate::io::torch::from_bytes(&source, &bytes)?;
         drop(bytes);
-        let mut ck = crate::io::torch::load(path)?;
         let mut dropped = Vec::new();
         ck.tensors.retain(|k, _| {
             let d = self.drops(k);
@@ -1129,11 +1138,14 @@ impl Mapping {
         if self.report.is_clean() {
             Ok(self.store)
         } else {
+            let map = &self.report.map;
+            let through = if map.starts_with("built-in") {
+                map.clone()
+            } else {
+                format!("name map {map}")
+            };
             Err(Error::Weights {
-                source: format!(
-                    "{} through name map {}",
-                    self.report.source, self.report.map
-                ),
+                source: format!("{} through {through}", self.report.source),
                 problems: self.report.problems(),
             })
         }
@@ -1187,6 +1199,31 @@ mod tests {
         assert_eq!(parts[1].shape, vec![2, 3]);
         assert!(split_sizes(&[5, 2], 0, 3, None).is_err());
         assert!(split_sizes(&[5], 1, 2, None).is_err());
+    }
+
+    #[test]
+    fn integer_captures_take_every_digit_and_long_names_are_refused_unmatched() {
+        assert_eq!(Pattern::parse("a{n}0").unwrap().matches("a10"), None);
+        assert_eq!(
+            Pattern::parse("a{n}.x").unwrap().matches("a1234567890.x"),
+            None // over 9 digits
+        );
+        let map = NameMap::parse(
+            "m",
+            r#"{"format": "hopgpu name map v1", "name": "m", "rules": [
+                {"match": "{*}", "to": "x.{*}"}]}"#,
+        )
+        .unwrap();
+        let long = "a".repeat(MAX_NAME_LEN + 1);
+        let store = WeightStore::from_tensors(
+            "s",
+            [(long, t(&[1], &[1.0])), ("b".into(), t(&[1], &[2.0]))],
+            HashMap::new(),
+        );
+        let m = map.map(store);
+        assert_eq!(m.report.invalid.len(), 1, "{:?}", m.report.invalid);
+        assert!(m.report.invalid[0].contains("1025 bytes"));
+        assert_eq!(m.store.names(), vec!["x.b"]);
     }
 
     #[test]
