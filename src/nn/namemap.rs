@@ -785,6 +785,29 @@ impl NameMap {
                 continue;
             };
             let refs: Vec<&str> = caps.iter().map(String::as_str).collect();
+            let reshapes = matches!(
+                rule.action,
+                Action::Split { .. }
+                    | Action::Rename {
+                        transpose: Some(_),
+                        ..
+                    }
+            );
+            let consistent = t
+                .shape
+                .iter()
+                .try_fold(t.dtype.size(), |n, d| n.checked_mul(*d))
+                == Some(t.bytes.len());
+            if reshapes && !consistent {
+                report.invalid.push(format!(
+                    "`{name}` holds {} bytes, not shape {:?} × {} bytes ({})",
+                    t.bytes.len(),
+                    t.shape,
+                    t.dtype.size(),
+                    rule.origin
+                ));
+                continue;
+            }
             let via = if seen_as == name {
                 String::new()
             } else {
