@@ -20,17 +20,19 @@ use hopgpu::hopformer::video::{
     protocol_for, to_prediction, SequenceRunner,
 };
 use hopgpu::hopformer::weights::random_checkpoint;
+use hopgpu::hopformer::weights::tensor_specs;
 use hopgpu::io::image::{load_rgb, BBox};
 use hopgpu::io::obj::write_obj;
 use hopgpu::io::overlay::{draw_meshes, save_png, Intrinsics as DrawIntrinsics, MeshDraw};
 use hopgpu::io::read_text;
+use hopgpu::io::torch::open_weights;
 use hopgpu::metrics::format::write_prediction;
-use hopgpu::nn::WeightStore;
+use hopgpu::nn::{NameMap, WeightStore};
 use hopgpu::object::TemplatePool;
 use hopgpu::Gpu;
 
 const USAGE: &str = "\
-usage: infer [--image IMAGE | --frames DIR] [--weights FILE.safetensors | --config tiny|full]
+usage: infer [--image IMAGE | --frames DIR] [--weights FILE [--map MAP]] [--config tiny|full]
              [--bbox x0,y0,x1,y1] [--hand-boxes FILE.json|right:x0,y0,x1,y1;left:x0,y0,x1,y1]
              [--intrinsics fx,fy,cx,cy|FILE.json] [--hand-box-scale S] [--batch N]
              [--object-class NAME] [--mano-right FILE] [--mano-left FILE] [--out DIR] [--help]
@@ -43,8 +45,13 @@ the whole pipeline, not a trained model), the synthetic stand-in hands, output i
   --frames     a folder of frames (.png/.jpg, sorted by name, all one size; e.g. a video's
                frames from `ffmpeg -i clip.mp4 DIR/%06d.png`) → DIR/predictions.safetensors, the
                sequence as examples/eval reads it (MDev, ACC), and frames.jsonl
-  --weights    a HOPformer checkpoint (weights-format/SPEC.md); without it the weights are
-               random, generated for --config (default tiny)
+  --weights    a HOPformer checkpoint: safetensors (weights-format/SPEC.md) or a PyTorch
+               .ckpt/.pth (read in Rust; Lightning's state_dict is found); without it the
+               weights are random, generated for --config (default tiny). A file without a
+               `config` entry (any torch file) runs with --config
+  --map        a name map (a built-in name or a JSON file, weights-format/NAMEMAP.md) from
+               the file's upstream tensor names to hopgpu's; every unmapped or missing
+               tensor is reported at once
   --bbox       hopgpu's shared-crop protocol: the hand-object box in pixels; both views are
                the square of 1.2 × its longer side around its centre (default: the largest
                centred square of the image)
@@ -68,6 +75,7 @@ struct Args {
     image: PathBuf,
     frames: Option<PathBuf>,
     weights: Option<PathBuf>,
+    map: Option<String>,
     config: String,
     bbox: Option<String>,
     hand_boxes: Option<String>,
@@ -84,6 +92,7 @@ fn parse() -> Result<Option<Args>, String> {
         image: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/infer/sample.png"),
         frames: None,
         weights: None,
+        map: None,
         config: "tiny".into(),
         bbox: None,
         hand_boxes: None,
@@ -103,6 +112,7 @@ fn parse() -> Result<Option<Args>, String> {
             "--frames" => a.frames = Some(PathBuf::from(value("--frames")?)),
             "--weights" => a.weights = Some(PathBuf::from(value("--weights")?)),
             "--config" => a.config = value("--config")?,
+            "--map" => a.map = Some(value("--map")?),
             "--bbox" => a.bbox = Some(value("--bbox")?),
             "--hand-boxes" => a.hand_boxes = Some(value("--hand-boxes")?),
             "--intrinsics" => a.intrinsics = Some(value("--intrinsics")?),
@@ -195,8 +205,32 @@ struct Loaded {
 fn load(a: &Args) -> hopgpu::Result<Loaded> {
     let (store, random, config) = match &a.weights {
         Some(p) => {
-            let s = WeightStore::open(p)?;
-            HopformerConfig::from_store(&s)?;
+            // safetensors or a PyTorch .ckpt/.pth (read in Rust, no code run), through a
+            // name map when the file holds upstream names.
+            let s = match &a.map {
+                Some(m) => {
+                    let map = NameMap::resolve(m)?;
+                    let c = HopformerConfig::named(&a.config)?;
+                    let mut mapping = map.map_file(p)?;
+                    mapping.expect(&tensor_specs(&c));
+                    mapping.into_store()?
+                }
+                None => open_weights(p)?,
+            };
+            let config = match s.metadata("config") {
+                Some(_) if a.map.is_none() => {
+                    HopformerConfig::from_store(&s)?;
+                    None
+                }
+                _ => {
+                    eprintln!(
+                        "[infer] {}: no config in the file; using --config {}",
+                        p.display(),
+                        a.config
+                    );
+                    Some(HopformerConfig::named(&a.config)?)
+                }
+            };
             let random = matches!(s.metadata("random_init"), Some("true") | Some("partial"));
             if s.metadata("random_init") == Some("partial") {
                 eprintln!(
@@ -204,7 +238,7 @@ fn load(a: &Args) -> hopgpu::Result<Loaded> {
                     s.metadata("weights_from").unwrap_or("?")
                 );
             }
-            (s, random, None)
+            (s, random, config)
         }
         None => {
             let c = HopformerConfig::named(&a.config)?;
