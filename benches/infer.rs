@@ -14,7 +14,7 @@ use hopgpu::gpu::DType;
 use hopgpu::hand::{synthetic_hand, Side};
 use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
 use hopgpu::hopformer::protocol::{Frame, Intrinsics, PlanSpec, Protocol};
-use hopgpu::hopformer::weights::{forward_flops, random_checkpoint, size_of};
+use hopgpu::hopformer::weights::{forward_flops, forward_flops_with, random_checkpoint, size_of};
 use hopgpu::nn::WeightStore;
 use hopgpu::object::TemplatePool;
 use hopgpu::Gpu;
@@ -179,6 +179,10 @@ fn main() -> hopgpu::Result<()> {
         println!(
             "full_flops {:.3} GFLOP per forward",
             forward_flops(&full) * 1e-9
+        );
+        println!(
+            "full_flops_hopformer_protocol {:.3} GFLOP per forward (two hand crops; the paper: 1157)",
+            forward_flops_with(&full, 2) * 1e-9
         );
         println!("full_latency skipped (pass `-- full` to run the full model)");
     }

@@ -280,6 +280,13 @@ pub fn checkpoint_with(
 /// FLOPs of one forward (batch 1), counting matmuls and attention (a multiply-add = 2 FLOPs);
 /// normalisation, activations and MANO are negligible beside them.
 pub fn forward_flops(c: &HopformerConfig) -> f64 {
+    forward_flops_with(c, 1)
+}
+
+/// [`forward_flops`] with `hand_crops` hand views per frame: 1 for the shared crop, 2 for
+/// HOPformer's protocol (WiLoR's ViT once per hand, twice the decoder's memory).
+pub fn forward_flops_with(c: &HopformerConfig, hand_crops: usize) -> f64 {
+    let crops = hand_crops as f64;
     let o = &c.object_backbone;
     let g = c.object_input / o.patch_size;
     let t_o = (1 + o.num_register_tokens + g * g) as f64;
@@ -302,7 +309,11 @@ pub fn forward_flops(c: &HopformerConfig) -> f64 {
             * (2.0 * t_h * (4.0 * dh * dh + 2.0 * w.mlp_hidden() as f64 * dh)
                 + 4.0 * t_h * t_h * dh);
     let hc = &c.head;
-    let (t, s, wd) = (hc.object_tokens as f64, w.tokens() as f64, hc.width as f64);
+    let (t, s, wd) = (
+        hc.object_tokens as f64,
+        crops * w.tokens() as f64,
+        hc.width as f64,
+    );
     let layer = 2.0 * t * 4.0 * wd * wd
         + 4.0 * t * t * wd
         + 2.0 * (t * 2.0 * wd * wd + s * 2.0 * wd * wd)
@@ -312,5 +323,5 @@ pub fn forward_flops(c: &HopformerConfig) -> f64 {
         + 2.0 * t * (hc.object_dim * hc.width) as f64
         + hc.layers as f64 * layer
         + 2.0 * wd * t * super::head::OUTPUT_TOKENS as f64;
-    dino + hand + head
+    dino + crops * hand + head
 }
