@@ -200,3 +200,46 @@ fn bad_sequence_inputs_are_errors_naming_the_source() {
     assert!(e.to_string().contains("no .png"), "{e}");
     let _ = std::fs::remove_dir_all(&empty);
 }
+
+#[test]
+fn the_batch_shrinks_until_the_frames_fit_the_adapters_limits() {
+    let c = HopformerConfig::tiny();
+    let store =
+        WeightStore::from_bytes("tiny", &random_checkpoint(&c, DType::F16, 6).unwrap()).unwrap();
+    let hands = [synthetic_hand(Side::Right), synthetic_hand(Side::Left)];
+    let pool = TemplatePool::procedural().unwrap();
+    let g = gpu();
+    let model = Hopformer::load(g, &store, None, [&hands[0], &hands[1]], &pool).unwrap();
+    // Frames large enough that 8 of them overflow lavapipe's 128 MiB binding.
+    let (w, h) = (2100usize, 2048usize);
+    let limit = g
+        .limits()
+        .max_storage_buffer_binding_size
+        .min(g.limits().max_buffer_size);
+    let want = [8usize, 4, 2, 1]
+        .into_iter()
+        .find(|b| (b * w * h * 4) as u64 <= limit)
+        .expect("one 2100×2048 frame fits");
+    let spec = PlanSpec {
+        width: w,
+        height: h,
+        batch: 8,
+        protocol: Protocol::Hopformer {
+            intrinsics: None,
+            hand_box_scale: 1.0,
+        },
+    };
+    let runner = SequenceRunner::largest_fitting(g, &model, &spec).unwrap();
+    assert_eq!(runner.plan().spec.batch, want, "limit {limit} bytes");
+    // Asked for exactly 8 where they do not fit: the error names the tensor and the limit.
+    if want < 8 {
+        let e = SequenceRunner::new(g, &model, &spec)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("frames (packed RGB8)") && e.contains("max_"),
+            "{e}"
+        );
+    }
+}

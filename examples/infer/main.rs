@@ -63,7 +63,8 @@ the whole pipeline, not a trained model), the synthetic stand-in hands, output i
                translations then come from K rescaled to the object view (HOPformer's
                protocol); without it the config's focal length at the object view
   --hand-box-scale  hand crop side / the box's longer side (default 1: the box letterboxed)
-  --batch      frames per forward with --frames (default 8; the last batch is padded)
+  --batch      frames per forward with --frames (default: the largest of 8, 4, 2, 1 whose
+               tensors fit the adapter's limits; the last batch is padded)
   --object-class  the template the sequence's object is posed with (default: the class most
                frames predict)
   --mano-right, --mano-left   MANO files (weights-format/MANO.md); default: synthetic hands
@@ -81,7 +82,7 @@ struct Args {
     hand_boxes: Option<String>,
     intrinsics: Option<String>,
     hand_box_scale: f32,
-    batch: usize,
+    batch: Option<usize>,
     object_class: Option<String>,
     mano: [Option<PathBuf>; 2],
     out: PathBuf,
@@ -98,7 +99,7 @@ fn parse() -> Result<Option<Args>, String> {
         hand_boxes: None,
         intrinsics: None,
         hand_box_scale: 1.0,
-        batch: 8,
+        batch: None,
         object_class: None,
         mano: [None, None],
         out: PathBuf::from("out/infer"),
@@ -126,11 +127,12 @@ fn parse() -> Result<Option<Args>, String> {
             }
             "--batch" => {
                 let v = value("--batch")?;
-                a.batch = v
-                    .parse()
-                    .ok()
-                    .filter(|&n: &usize| (1..=256).contains(&n))
-                    .ok_or(format!("--batch: `{v}` is not a count in 1..=256"))?;
+                a.batch = Some(
+                    v.parse()
+                        .ok()
+                        .filter(|&n: &usize| (1..=256).contains(&n))
+                        .ok_or(format!("--batch: `{v}` is not a count in 1..=256"))?,
+                );
             }
             "--object-class" => a.object_class = Some(value("--object-class")?),
             "--mano-right" => a.mano[0] = Some(PathBuf::from(value("--mano-right")?)),
@@ -459,7 +461,7 @@ fn run_frames(a: &Args) -> hopgpu::Result<()> {
     let k = intrinsics(a)?;
     let protocol = protocol_for(boxes.is_some(), k, a.hand_box_scale, shared_crop(a, w, h)?);
     let boxes = boxes.unwrap_or_else(|| vec![[None, None]; files.len()]);
-    let batch = a.batch.min(files.len());
+    let batch = a.batch.unwrap_or(8).min(files.len());
     let spec = PlanSpec {
         width: w as usize,
         height: h as usize,
@@ -483,7 +485,11 @@ fn run_frames(a: &Args) -> hopgpu::Result<()> {
         })?),
         None => None,
     };
-    let runner = SequenceRunner::new(gpu, &l.model, &spec)?;
+    let runner = match a.batch {
+        Some(_) => SequenceRunner::new(gpu, &l.model, &spec)?,
+        None => SequenceRunner::largest_fitting(gpu, &l.model, &spec)?,
+    };
+    let batch = runner.plan().spec.batch;
     eprintln!(
         "[infer] model `{}` loaded and planned: {} dispatches, {:.1} MiB of plan memory",
         cfg.name,

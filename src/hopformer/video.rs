@@ -238,6 +238,24 @@ impl SequenceRunner {
         })
     }
 
+    /// The plan of the largest batch ≤ `spec.batch` whose tensors fit the adapter's buffer
+    /// and binding limits (halving from `spec.batch` while one does not): frames batched where
+    /// memory allows. Errors other than a size limit, or batch 1 not fitting, are returned.
+    pub fn largest_fitting(
+        gpu: &Gpu,
+        model: &Hopformer,
+        spec: &PlanSpec,
+    ) -> Result<SequenceRunner> {
+        let mut s = *spec;
+        loop {
+            match model.plan_with(gpu, &s) {
+                Ok(plan) => return Ok(SequenceRunner { plan }),
+                Err(Error::TooLarge { .. }) if s.batch > 1 => s.batch = s.batch.div_ceil(2),
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// The compiled plan.
     pub fn plan(&self) -> &InferencePlan {
         &self.plan
