@@ -14,6 +14,7 @@ pub mod attention;
 pub mod camera;
 pub mod collision;
 pub mod contact;
+pub mod conv_transpose;
 pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
@@ -38,6 +39,7 @@ pub mod soft_common;
 pub mod soft_grad;
 pub mod softmax;
 pub mod subdivide;
+pub mod vertex_sample;
 
 /// The families in [`SHADERS`] that have no file in `shaders/`: `build.rs` generates them
 /// (with `shaders/gen_linear.rs`) into `OUT_DIR`.
@@ -51,6 +53,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("camera", camera::SOURCE),
     ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
+    ("conv_transpose", conv_transpose::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
     ("layout", layout::SOURCE),
@@ -76,6 +79,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
     ("subdivide", subdivide::SOURCE),
+    ("vertex_sample", vertex_sample::SOURCE),
 ];
 
 /// Packs a parameter block of 32-bit words.
