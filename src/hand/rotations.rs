@@ -3,8 +3,9 @@
 //! Inside hopgpu a rotation matrix `R` is row-major and acts on column vectors: `x' = R x`.
 //! * PyTorch3D's 6D (what HOPformer predicts): the first two **rows** of `R`
 //!   ([`crate::kernels::rotations::cpu::rot6d_to_matrix`]).
-//! * WiLoR's 6D: the first two **columns** of `R`, interleaved as torch's
-//!   `x.view(-1, 3, 2)` reads them: `[R00, R01, R10, R11, R20, R21]`.
+//! * WiLoR's 6D (its `rot6d_to_rotmat`, `x.reshape(-1, 2, 3).permute(0, 2, 1)`): the first two
+//!   **columns** of `R`, one after the other: `[R00, R10, R20, R01, R11, R21]` — so
+//!   `R = PyTorch3D's matrix of the same six numbers, transposed`.
 //! * EC-fit applies rotations to row vectors, `v' = v · M`, so its `M` is `Rᵀ`.
 
 use crate::kernels::rotations::cpu as rc;
@@ -14,17 +15,16 @@ pub fn transpose(m: &[f64; 9]) -> [f64; 9] {
     [m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]
 }
 
-/// WiLoR's 6D (`view(-1, 3, 2)`: columns a1 = (d0, d2, d4), a2 = (d1, d3, d5), Gram–Schmidt,
-/// stacked as columns) → our row-major matrix.
+/// WiLoR's 6D (`reshape(-1, 2, 3).permute(0, 2, 1)`: columns a1 = (d0, d1, d2),
+/// a2 = (d3, d4, d5), Gram–Schmidt, stacked as columns) → our row-major matrix.
 pub fn wilor_6d_to_matrix(d: [f64; 6]) -> [f64; 9] {
     // Gram–Schmidt on the columns is PyTorch3D's on the rows of the transpose.
-    let rows_of_transpose = rc::rot6d_to_matrix([d[0], d[2], d[4], d[1], d[3], d[5]]);
-    transpose(&rows_of_transpose)
+    transpose(&rc::rot6d_to_matrix(d))
 }
 
-/// Our matrix → WiLoR's 6D.
+/// Our matrix → WiLoR's 6D (its first two columns).
 pub fn matrix_to_wilor_6d(m: &[f64; 9]) -> [f64; 6] {
-    [m[0], m[1], m[3], m[4], m[6], m[7]]
+    [m[0], m[3], m[6], m[1], m[4], m[7]]
 }
 
 /// Our matrix (column vectors) → EC-fit's `v @ M` matrix.
@@ -58,8 +58,13 @@ mod tests {
     fn wilor_6d_reads_columns() {
         let r = rc::axis_angle_to_matrix([0.4, -0.9, 0.3]);
         let d = matrix_to_wilor_6d(&r);
-        // The first column of R is (d0, d2, d4).
-        assert!(close(&[d[0], d[2], d[4]], &[r[0], r[3], r[6]]));
+        // The first column of R is (d0, d1, d2), the second (d3, d4, d5).
+        assert!(close(&d[..3], &[r[0], r[3], r[6]]));
+        assert!(close(&d[3..], &[r[1], r[4], r[7]]));
+        // torch: x.reshape(-1, 2, 3).permute(0, 2, 1) of non-orthonormal numbers, then
+        // Gram–Schmidt on the columns: b1 = a1 / |a1| is column 0.
+        let m = wilor_6d_to_matrix([3.0, 0.0, 4.0, 1.0, 1.0, 0.0]);
+        assert!(close(&[m[0], m[3], m[6]], &[0.6, 0.0, 0.8]));
         assert!(close(&wilor_6d_to_matrix(d), &r));
         // PyTorch3D's 6D of the same matrix is different numbers (rows, not columns).
         assert!(!close(&rc::matrix_to_rot6d(r), &d));

@@ -6,6 +6,8 @@ pub mod head;
 pub mod model;
 pub mod weights;
 pub mod wilor;
+pub mod wilor_model;
+pub mod wilor_refine;
 
 /// Upper bounds on the numbers of a model configuration, checked before anything is allocated
 /// from them. Several times the largest published model (DINOv2-g: width 1536, 40 layers;
