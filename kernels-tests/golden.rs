@@ -20,6 +20,7 @@ fn run_case(kind: &str, store: &WeightStore) -> Outcome {
         "subdivide" => Some(subdivide_case(store).map_err(|e| e.to_string())),
         "dinov2" => Some(dinov2_case(store).map_err(|e| e.to_string())),
         "pytorch3d_soft_silhouette" => Some(soft_silhouette_case(store).map_err(|e| e.to_string())),
+        "wilor" => Some(wilor_case(store).map_err(|e| e.to_string())),
         _ => None,
     }
 }
@@ -320,6 +321,121 @@ fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)
         ("cpu alpha".into(), rel_err(&alpha, &ea)),
         ("cpu grad".into(), rel_err(&grad, &eg)),
     ])
+}
+
+/// WiLoR's crops of `image` [H, W, 3] (RGB values as float32) for `boxes` [B, 4] and `right`
+/// [B], as the `wilor` example makes them: the demo's box → crop, a left hand's crop taken from
+/// the mirrored image, the preprocess kernel.
+pub fn wilor_crops_gpu(
+    image: &[f32],
+    shape: &[usize],
+    boxes: &[f32],
+    right: &[f32],
+    side: usize,
+) -> hopgpu::Result<Vec<f32>> {
+    use hopgpu::hopformer::wilor_model::{HandCrop, DEMO_RESCALE};
+    use hopgpu::kernels::preprocess;
+    let (h, w) = (shape[0], shape[1]);
+    let rgb: Vec<u8> = image.iter().map(|&v| v as u8).collect();
+    let mirrored: Vec<u8> = rgb
+        .chunks_exact(w * 3)
+        .flat_map(|row| row.chunks_exact(3).rev().flatten().copied().collect::<Vec<u8>>())
+        .collect();
+    let g = gpu();
+    let mut out = Vec::new();
+    for (b, r) in boxes.chunks_exact(4).zip(right) {
+        let crop = HandCrop::from_box(
+            [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
+            *r > 0.5,
+            DEMO_RESCALE,
+        )?;
+        let src = if crop.right { &rgb } else { &mirrored };
+        let t = g.upload("image", &[h, w], &preprocess::pack_rgb8(src))?;
+        let o = g.zeros("crop", &[1, 3, side, side])?;
+        let mut plan = PlanBuilder::new(g);
+        let (tv, ov) = (plan.external(&t), plan.external(&o));
+        preprocess::crop_resize_normalize(&mut plan, &crop.crop_desc(w, h, side), tv, ov)?;
+        plan.build()?.run(g)?;
+        out.extend(g.download(&o)?);
+    }
+    Ok(out)
+}
+
+fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
+    use hopgpu::hand::{ManoModel, Side};
+    use hopgpu::hopformer::wilor_model::{
+        cpu_forward, to_frame, HandCrop, WilorModel, WilorModelConfig, WilorOutputs, DEMO_RESCALE,
+    };
+    let config: WilorModelConfig = serde_json::from_str(store.metadata("config").unwrap_or("{}"))
+        .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
+    let mano = ManoModel::from_store(store, "mano.", Side::Right)?;
+    let e = |k: &str| store.f32(&format!("expected.{k}"), None);
+    let mut errs = Vec::new();
+    let (crops, batch) = if store.get("input.crops").is_some() {
+        let (c, s) = input(store, "crops")?;
+        (c, s[0])
+    } else {
+        let want = e("crops")?;
+        let (img, shape) = input(store, "image")?;
+        let (boxes, _) = input(store, "boxes")?;
+        let (right, _) = input(store, "right")?;
+        let got = wilor_crops_gpu(&img, &shape, &boxes, &right, config.image_size)?;
+        errs.push(("gpu crops".into(), rel_err(&got, &want)));
+        (want, right.len())
+    };
+    let g = gpu();
+    let model = WilorModel::load(g, store, "weights.", &config, &mano)?;
+    let plan = model.plan(g, batch)?;
+    plan.set_input(g, &crops)?;
+    plan.run(g)?;
+    let gpu_out = plan.outputs(g)?;
+    let cpu_out = cpu_forward(store, "weights.", &config, &mano, &crops, batch)?;
+    let fields = |o: &WilorOutputs| -> Vec<(&'static str, Vec<f32>)> {
+        vec![
+            ("pred_cam", o.pred_cam.clone()),
+            ("pred_cam_t", o.pred_cam_t.clone()),
+            ("rotations", o.rotations.clone()),
+            ("betas", o.betas.clone()),
+            ("pred_vertices", o.vertices.clone()),
+            ("pred_keypoints_3d", o.keypoints_3d.clone()),
+            ("pred_keypoints_2d", o.keypoints_2d.clone()),
+            ("first_hand_pose", o.first[0].clone()),
+            ("first_betas", o.first[1].clone()),
+            ("first_cam", o.first[2].clone()),
+        ]
+    };
+    for (who, o) in [("gpu", &gpu_out), ("cpu", &cpu_out)] {
+        for (k, v) in fields(o) {
+            errs.push((format!("{who} {k}"), rel_err(&v, &e(k)?)));
+        }
+    }
+    if store.get("expected.frame_cam_t").is_some() {
+        let (img, shape) = input(store, "image")?;
+        let (boxes, _) = input(store, "boxes")?;
+        let (right, _) = input(store, "right")?;
+        let _ = img;
+        for (who, o) in [("gpu", &gpu_out), ("cpu", &cpu_out)] {
+            let (mut t, mut v, mut k) = (Vec::new(), Vec::new(), Vec::new());
+            for (i, (b, r)) in boxes.chunks_exact(4).zip(&right).enumerate() {
+                let crop = HandCrop::from_box(
+                    [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
+                    *r > 0.5,
+                    DEMO_RESCALE,
+                )?;
+                let f = to_frame(o, i, &crop, shape[1], shape[0], &config)?;
+                t.extend(f.cam_t_full);
+                v.extend(f.vertices);
+                k.extend(f.keypoints_3d);
+            }
+            errs.push((format!("{who} frame_cam_t"), rel_err(&t, &e("frame_cam_t")?)));
+            errs.push((format!("{who} frame_vertices"), rel_err(&v, &e("frame_vertices")?)));
+            errs.push((
+                format!("{who} frame_keypoints_3d"),
+                rel_err(&k, &e("frame_keypoints_3d")?),
+            ));
+        }
+    }
+    Ok(errs)
 }
 
 #[test]
