@@ -36,6 +36,7 @@ mod plan;
 mod ply;
 mod preprocess;
 mod prior;
+mod protocol;
 mod resize;
 mod rigid;
 mod rotations;
