@@ -324,8 +324,8 @@ fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)
 }
 
 /// WiLoR's crops of `image` [H, W, 3] (RGB values as float32) for `boxes` [B, 4] and `right`
-/// [B], as the `wilor` example makes them: the demo's box → crop, a left hand's crop taken from
-/// the mirrored image, the preprocess kernel.
+/// [B], as the `wilor` example makes them: the demo's box → crop, one batched
+/// `crop_boxes_normalize` (left hands mirrored by the kernel).
 pub fn wilor_crops_gpu(
     image: &[f32],
     shape: &[usize],
@@ -334,31 +334,35 @@ pub fn wilor_crops_gpu(
     side: usize,
 ) -> hopgpu::Result<Vec<f32>> {
     use hopgpu::hopformer::wilor_model::{HandCrop, DEMO_RESCALE};
-    use hopgpu::kernels::preprocess;
+    use hopgpu::kernels::preprocess::{self, BoxCropDesc};
     let (h, w) = (shape[0], shape[1]);
     let rgb: Vec<u8> = image.iter().map(|&v| v as u8).collect();
-    let mirrored: Vec<u8> = rgb
-        .chunks_exact(w * 3)
-        .flat_map(|row| row.chunks_exact(3).rev().flatten().copied().collect::<Vec<u8>>())
-        .collect();
+    let items = boxes
+        .chunks_exact(4)
+        .zip(right)
+        .map(|(b, r)| {
+            let crop = HandCrop::from_box(
+                [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
+                *r > 0.5,
+                DEMO_RESCALE,
+            )?;
+            Ok(crop.box_crop(0, side))
+        })
+        .collect::<hopgpu::Result<Vec<_>>>()?;
+    let d = BoxCropDesc::imagenet(w, h, 1, items.len(), side, side);
     let g = gpu();
-    let mut out = Vec::new();
-    for (b, r) in boxes.chunks_exact(4).zip(right) {
-        let crop = HandCrop::from_box(
-            [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
-            *r > 0.5,
-            DEMO_RESCALE,
-        )?;
-        let src = if crop.right { &rgb } else { &mirrored };
-        let t = g.upload("image", &[h, w], &preprocess::pack_rgb8(src))?;
-        let o = g.zeros("crop", &[1, 3, side, side])?;
-        let mut plan = PlanBuilder::new(g);
-        let (tv, ov) = (plan.external(&t), plan.external(&o));
-        preprocess::crop_resize_normalize(&mut plan, &crop.crop_desc(w, h, side), tv, ov)?;
-        plan.build()?.run(g)?;
-        out.extend(g.download(&o)?);
-    }
-    Ok(out)
+    let t = g.upload("image", &[h, w], &preprocess::pack_rgb8(&rgb))?;
+    let tb = g.upload(
+        "boxes",
+        &[items.len(), preprocess::BOX_WORDS],
+        &preprocess::pack_boxes(&d, &items)?,
+    )?;
+    let o = g.zeros("crops", &[items.len(), 3, side, side])?;
+    let mut plan = PlanBuilder::new(g);
+    let (tv, bv, ov) = (plan.external(&t), plan.external(&tb), plan.external(&o));
+    preprocess::crop_boxes_normalize(&mut plan, &d, tv, bv, ov)?;
+    plan.build()?.run(g)?;
+    g.download(&o)
 }
 
 fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {

@@ -28,7 +28,7 @@ use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::model::{NUM_VERTS, OPENPOSE_ORDER};
 use crate::hand::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoModel, Side};
 use crate::kernels::layout::{self, Block, CopyDesc};
-use crate::kernels::preprocess::CropDesc;
+use crate::kernels::preprocess::{BoxCrop, CropDesc};
 use crate::kernels::rotations::cpu as rc;
 use crate::kernels::vertex_sample::{self, cpu as vs};
 use crate::kernels::{rotations, vertex_sample::CAM_EPS};
@@ -596,6 +596,33 @@ impl HandCrop {
             out,
             out,
         )
+    }
+
+    /// The crop as one item of `kernels::preprocess::crop_boxes_normalize` (the unmirrored
+    /// frame `image` of the batch, `out × out`): a right hand's box as in [`crop_desc`]; a left
+    /// hand's with `mirror` — the kernel mirrors the output columns about `(out − 1)/2`, while
+    /// WiLoR mirrors the frame and keeps its crop centre at column `out/2`, so the box moves by
+    /// one output pixel (`size/out` source pixels) to the right to give WiLoR's crop exactly.
+    ///
+    /// [`crop_desc`]: HandCrop::crop_desc
+    pub fn box_crop(&self, image: usize, out: usize) -> BoxCrop {
+        let s = self.size / out as f64;
+        let cx = if self.right {
+            self.center[0]
+        } else {
+            self.center[0] + s
+        };
+        let corner = |c: f64| (c - self.size / 2.0 - s / 2.0 + 0.5) as f32;
+        BoxCrop {
+            image,
+            rect: Some([
+                corner(cx),
+                corner(self.center[1]),
+                self.size as f32,
+                self.size as f32,
+            ]),
+            mirror: !self.right,
+        }
     }
 
     /// WiLoR's anti-aliasing: the σ of the Gaussian blur of the whole frame before the warp,
