@@ -370,8 +370,9 @@ fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
     use hopgpu::hopformer::wilor_model::{
         cpu_forward, to_frame, HandCrop, WilorModel, WilorModelConfig, WilorOutputs, DEMO_RESCALE,
     };
-    let config: WilorModelConfig = serde_json::from_str(store.metadata("config").unwrap_or("{}"))
-        .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
+    let config: WilorModelConfig =
+        serde_json::from_str(store.metadata("config").unwrap_or("{}"))
+            .map_err(|e| hopgpu::Error::format(store.source(), format!("config: {e}")))?;
     let mano = ManoModel::from_store(store, "mano.", Side::Right)?;
     let e = |k: &str| store.f32(&format!("expected.{k}"), None);
     let mut errs = Vec::new();
@@ -431,8 +432,14 @@ fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
                 v.extend(f.vertices);
                 k.extend(f.keypoints_3d);
             }
-            errs.push((format!("{who} frame_cam_t"), rel_err(&t, &e("frame_cam_t")?)));
-            errs.push((format!("{who} frame_vertices"), rel_err(&v, &e("frame_vertices")?)));
+            errs.push((
+                format!("{who} frame_cam_t"),
+                rel_err(&t, &e("frame_cam_t")?),
+            ));
+            errs.push((
+                format!("{who} frame_vertices"),
+                rel_err(&v, &e("frame_vertices")?),
+            ));
             errs.push((
                 format!("{who} frame_keypoints_3d"),
                 rel_err(&k, &e("frame_keypoints_3d")?),

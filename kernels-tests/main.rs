@@ -50,3 +50,4 @@ mod subdivide;
 mod torch_ckpt;
 mod vertex_sample;
 mod wilor;
+mod wilor_chain;

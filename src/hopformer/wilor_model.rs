@@ -24,15 +24,17 @@ use super::wilor::{cpu as vit_cpu, WilorVit, WilorVitConfig, NUM_BETAS};
 use super::wilor_refine::{cpu as refine_cpu, RefineConfig, RefineNet, Refined};
 use crate::error::{Error, FieldCheck, Result};
 use crate::fit::sample::ManoParams;
+use crate::gpu::DType;
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::model::{NUM_VERTS, OPENPOSE_ORDER};
 use crate::hand::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoModel, Side};
 use crate::kernels::layout::{self, Block, CopyDesc};
+use crate::kernels::preprocess::{self, BoxCropDesc};
 use crate::kernels::preprocess::{BoxCrop, CropDesc};
 use crate::kernels::rotations::cpu as rc;
 use crate::kernels::vertex_sample::{self, cpu as vs};
 use crate::kernels::{rotations, vertex_sample::CAM_EPS};
-use crate::nn::weights::{Loader, WeightStore};
+use crate::nn::weights::{HostTensor, Loader, WeightStore};
 
 /// Keypoints per hand: 16 MANO joints and 5 fingertips, OpenPose order.
 pub const NUM_KEYPOINTS: usize = OPENPOSE_ORDER.len();
@@ -262,7 +264,9 @@ impl WilorModel {
     /// Compiles the forward for `batch` normalised crops [batch, 3, S, S] (S = `image_size`).
     pub fn plan(&self, gpu: &Gpu, batch: usize) -> Result<WilorPlan> {
         if batch == 0 {
-            return Err(Error::Invalid("WiLoR plan: batch must be at least 1".into()));
+            return Err(Error::Invalid(
+                "WiLoR plan: batch must be at least 1".into(),
+            ));
         }
         let s = self.config.image_size;
         let input = gpu.zeros("wilor.crops", &[batch, 3, s, s])?;
@@ -312,8 +316,17 @@ impl WilorModel {
             pose_6d: r.hand_pose,
         };
         for v in [
-            cam_t, rot, r.betas, out.vertices, out.keypoints, kp2, r.cam, m.hand_pose, m.betas,
-            m.cam, r.hand_pose,
+            cam_t,
+            rot,
+            r.betas,
+            out.vertices,
+            out.keypoints,
+            kp2,
+            r.cam,
+            m.hand_pose,
+            m.betas,
+            m.cam,
+            r.hand_pose,
         ] {
             p.keep(v);
         }
@@ -505,7 +518,13 @@ pub fn cpu_forward(
     )?;
     let (rots, verts, kps) = mano_all(&pose, &betas);
     let (f, res) = (config.refine.focal_length as f64, s as f64);
-    let cam3 = |i: usize| [cam[3 * i] as f64, cam[3 * i + 1] as f64, cam[3 * i + 2] as f64];
+    let cam3 = |i: usize| {
+        [
+            cam[3 * i] as f64,
+            cam[3 * i + 1] as f64,
+            cam[3 * i + 2] as f64,
+        ]
+    };
     let cam_t: Vec<f32> = (0..b)
         .flat_map(|i| vs::cam_translation(cam3(i), f, res))
         .map(|x| x as f32)
@@ -652,6 +671,10 @@ pub struct FrameHand {
     pub keypoints_3d: Vec<f32>,
     /// Keypoints projected into the frame (pixels), principal point at the frame's centre.
     pub keypoints_2d: Vec<f32>,
+    /// WiLoR blurs the whole frame with this σ before a crop this large (`skimage` gaussian,
+    /// see [`HandCrop::antialias_sigma`]); hopgpu does **not** yet, so such a crop differs
+    /// from WiLoR's by the blur. `None`: WiLoR does not blur either.
+    pub antialias_sigma_omitted: Option<f64>,
     /// MANO parameters for this side's MANO model, axis-angle: WiLoR's rotations (right hand),
     /// mirrored (`(x, y, z) → (x, −y, −z)` per joint) for a left hand; translation
     /// `cam_t_full`; flat hand mean.
@@ -713,6 +736,7 @@ pub fn to_frame(
         .collect();
     let t32 = t.map(|x| x as f32);
     Ok(FrameHand {
+        antialias_sigma_omitted: crop.antialias_sigma(config.image_size),
         side: if crop.right { Side::Right } else { Side::Left },
         pred_cam,
         cam_t_full: t32,
@@ -731,3 +755,160 @@ pub fn to_frame(
     })
 }
 
+/// Random weights of `config`'s shapes (a pipeline check, not a model): ViT and heads
+/// N(0, 0.02²), LayerNorms and BatchNorms the identity, `init_hand_pose` near the identity
+/// rotation per joint, `init_cam` `(10, 0, 0)` (a trained WiLoR's scale is of that order).
+/// The store's metadata says `random_init: true` and holds the config.
+pub fn random_store(config: &WilorModelConfig, seed: u64) -> Result<WeightStore> {
+    config.validate()?;
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut normal = move || {
+        let mut u = || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    };
+    let mut specs: Vec<(String, Vec<usize>)> = config
+        .backbone
+        .tensor_specs()
+        .into_iter()
+        .map(|(n, s)| (format!("backbone.{n}"), s))
+        .collect();
+    specs.extend(
+        config
+            .refine
+            .tensor_specs(config.backbone.dim)
+            .into_iter()
+            .map(|(n, s)| (format!("refine_net.{n}"), s)),
+    );
+    let tensors = specs.into_iter().map(|(name, shape)| {
+        let n: usize = shape.iter().product();
+        let v: Vec<f32> = if name.ends_with("init_hand_pose") {
+            (0..n)
+                .map(|i| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0][i % 6] + 0.1 * normal())
+                .map(|x| x as f32)
+                .collect()
+        } else if name.ends_with("init_cam") {
+            vec![10.0, 0.0, 0.0]
+        } else if name.ends_with("init_betas") || name.ends_with("running_mean") {
+            vec![0.0; n]
+        } else if name.ends_with("running_var") {
+            vec![1.0; n]
+        } else if name.contains("norm") && name.ends_with(".weight")
+            || name.contains("deconv.deconv.") && name.ends_with(".weight") && shape.len() == 1
+        {
+            vec![1.0; n]
+        } else if shape.len() == 1 && name.ends_with(".bias") {
+            vec![0.0; n]
+        } else {
+            (0..n).map(|_| (0.02 * normal()) as f32).collect()
+        };
+        (
+            name,
+            HostTensor {
+                shape,
+                dtype: DType::F32,
+                bytes: bytemuck::cast_slice(&v).to_vec(),
+            },
+        )
+    });
+    let mut meta = std::collections::HashMap::new();
+    meta.insert("random_init".to_string(), "true".to_string());
+    meta.insert(
+        "config".to_string(),
+        serde_json::to_string(config).map_err(|e| Error::Invalid(e.to_string()))?,
+    );
+    Ok(WeightStore::from_tensors(
+        &format!("random WiLoR weights (seed {seed})"),
+        tensors,
+        meta,
+    ))
+}
+
+/// WiLoR on hands of one frame: the crops (one batched `crop_boxes_normalize`, left hands
+/// mirrored), the model's plan (compiled for `crops.len()`), and the demo's conventions per
+/// hand. Two submits: the crops, then the model.
+pub fn estimate(
+    gpu: &Gpu,
+    model: &WilorModel,
+    plan: &WilorPlan,
+    image: &image::RgbImage,
+    crops: &[HandCrop],
+) -> Result<(WilorOutputs, Vec<FrameHand>)> {
+    if crops.len() != plan.batch {
+        return Err(Error::Invalid(format!(
+            "{} hand crops for a WiLoR plan of {}",
+            crops.len(),
+            plan.batch
+        )));
+    }
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let s = model.config.image_size;
+    let items: Vec<BoxCrop> = crops.iter().map(|c| c.box_crop(0, s)).collect();
+    let d = BoxCropDesc::imagenet(w, h, 1, items.len(), s, s);
+    let img = gpu.upload(
+        "frame (packed RGB8)",
+        &[h, w],
+        &preprocess::pack_rgb8(image.as_raw()),
+    )?;
+    let boxes = gpu.upload(
+        "hand boxes",
+        &[items.len(), preprocess::BOX_WORDS],
+        &preprocess::pack_boxes(&d, &items)?,
+    )?;
+    {
+        let mut p = PlanBuilder::new(gpu);
+        let (iv, bv, ov) = (
+            p.external(&img),
+            p.external(&boxes),
+            p.external(&plan.input),
+        );
+        preprocess::crop_boxes_normalize(&mut p, &d, iv, bv, ov)?;
+        p.build()?.run(gpu)?;
+    }
+    plan.run(gpu)?;
+    let out = plan.outputs(gpu)?;
+    let frames = crops
+        .iter()
+        .enumerate()
+        .map(|(i, c)| to_frame(&out, i, c, w, h, &model.config))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((out, frames))
+}
+
+impl FrameHand {
+    /// The frame's camera as WiLoR's demo renders with it: focal `self.focal`, principal point
+    /// at the image centre.
+    pub fn camera(&self) -> crate::fit::sample::Camera {
+        crate::fit::sample::Camera {
+            fx: self.focal,
+            fy: self.focal,
+            cx: self.img_size[0] / 2.0,
+            cy: self.img_size[1] / 2.0,
+            width: self.img_size[0] as usize,
+            height: self.img_size[1] as usize,
+        }
+    }
+
+    /// The posed mesh in the frame's camera: `vertices + cam_t_full` [778 × 3], metres.
+    pub fn posed_vertices(&self) -> Vec<f32> {
+        self.vertices
+            .chunks_exact(3)
+            .flat_map(|p| [0, 1, 2].map(|k| p[k] + self.cam_t_full[k]))
+            .collect()
+    }
+
+    /// What `examples/fit` reads as the hand initialisation: a posed mesh (for stages 1–2)
+    /// with the MANO parameters it was made from (stage 3), in the frame's camera.
+    pub fn hand_init(&self, faces: &[[u32; 3]]) -> crate::fit::sample::HandInit {
+        crate::fit::sample::HandInit::Mesh(crate::fit::sample::HandMesh {
+            vertices: self.posed_vertices(),
+            faces: faces.to_vec(),
+            mano: Some(self.mano.clone()),
+        })
+    }
+}

@@ -90,6 +90,39 @@ impl RefineConfig {
         self.maps(d).iter().map(|m| m.0).sum()
     }
 
+    /// Every tensor under the net's prefix, `(name, shape)`, for feature width `d` (the
+    /// int64 `num_batches_tracked` left out).
+    pub fn tensor_specs(&self, d: usize) -> Vec<(String, Vec<usize>)> {
+        let mut v = vec![
+            (
+                "deconv.first_conv.0.weight".to_string(),
+                vec![d / 2, d, 1, 1],
+            ),
+            ("deconv.first_conv.0.bias".to_string(), vec![d / 2]),
+        ];
+        for i in 0..self.branches() {
+            for (j, w) in Self::branch_channels(i, d).windows(2).enumerate() {
+                v.push((
+                    format!("deconv.deconv.{i}.{}.weight", 3 * j),
+                    vec![w[0], w[1], 4, 4],
+                ));
+                for n in ["weight", "bias", "running_mean", "running_var"] {
+                    v.push((format!("deconv.deconv.{i}.{}.{n}", 3 * j + 1), vec![w[1]]));
+                }
+            }
+        }
+        let od = self.out_dim(d);
+        for (n, k) in [
+            ("dec_pose", self.npose),
+            ("dec_shape", NUM_BETAS),
+            ("dec_cam", CAM_DIM),
+        ] {
+            v.push((format!("{n}.weight"), vec![k, od]));
+            v.push((format!("{n}.bias"), vec![k]));
+        }
+        v
+    }
+
     pub(crate) fn check(&self, c: &mut FieldCheck, d: usize) {
         c.count("refine.upscale", self.upscale, 1, 7)
             .count("refine.npose", self.npose, 6, 6 * 64)
@@ -346,7 +379,13 @@ impl RefineNet {
                 self.config.npose,
                 "wilor.refine.hand_pose",
             )?,
-            betas: add(plan, &self.dec_shape, first.betas, NUM_BETAS, "wilor.refine.betas")?,
+            betas: add(
+                plan,
+                &self.dec_shape,
+                first.betas,
+                NUM_BETAS,
+                "wilor.refine.betas",
+            )?,
             cam: add(plan, &self.dec_cam, first.cam, CAM_DIM, "wilor.refine.cam")?,
         })
     }

@@ -1,0 +1,265 @@
+//! `wilor`: an image and a hand box → WiLoR's MANO hand (rolpotamias/WiLoR's model and demo
+//! conventions) → what `examples/fit` reads as the hand initialisation, and WiLoR's raw outputs.
+//!
+//! Writes DIR/wilor.json (WiLoR's outputs per crop and in the frame), DIR/hand.obj (the posed
+//! mesh in the frame's camera) and DIR/hand_init.json (the `camera` and `hand` blocks of a
+//! `sample.json`: the mesh with the MANO parameters it was made from, flat hand mean).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use hopgpu::hand::{model_or_synthetic, Side};
+use hopgpu::hopformer::wilor_model::{
+    estimate, random_store, HandCrop, WilorModel, WilorModelConfig, DEMO_RESCALE,
+};
+use hopgpu::io::image::load_rgb;
+use hopgpu::io::obj::write_obj;
+use hopgpu::Gpu;
+
+const USAGE: &str = "\
+usage: wilor --image IMAGE --box x0,y0,x1,y1 [--side right|left] [--weights FILE]
+             [--config tiny|full|FILE.json] [--mano FILE|DIR] [--rescale F] [--out DIR] [--help]
+
+WiLoR (rolpotamias/WiLoR) on one hand of one image: the demo's crop (box centre, side
+rescale × its longer side, a left hand mirrored), the model, the outputs mirrored back and
+placed in the frame's camera (focal 5000/256 · max(W, H), principal point at the centre).
+
+  --image    PNG or JPEG
+  --box      the hand's box in pixels (a detector's)
+  --side     right (default) or left
+  --weights  wilor_final.ckpt (its state_dict) or a safetensors file of the same names
+             (backbone.*, refine_net.*); without it the weights are RANDOM, generated for
+             --config (default tiny): a pipeline check, not a hand estimate
+  --config   tiny, full (default with --weights: the file's `config` metadata, else full), or a
+             JSON WilorModelConfig
+  --mano     the right MANO model (file, or MANO's models/ folder; weights-format/MANO.md);
+             default: the synthetic stand-in hand (named as such in the outputs)
+  --rescale  box rescale factor (demo.py's default 2.0)
+  --out      output directory (default out/wilor)";
+
+struct Args {
+    image: PathBuf,
+    bbox: [f64; 4],
+    side: Side,
+    weights: Option<PathBuf>,
+    config: Option<String>,
+    mano: Option<PathBuf>,
+    rescale: f64,
+    out: PathBuf,
+}
+
+fn parse() -> Result<Option<Args>, String> {
+    let mut it = std::env::args().skip(1);
+    let (mut image, mut bbox) = (None, None);
+    let mut a = Args {
+        image: PathBuf::new(),
+        bbox: [0.0; 4],
+        side: Side::Right,
+        weights: None,
+        config: None,
+        mano: None,
+        rescale: DEMO_RESCALE,
+        out: PathBuf::from("out/wilor"),
+    };
+    while let Some(k) = it.next() {
+        let mut value = || {
+            it.next()
+                .ok_or_else(|| format!("{k} needs a value (see --help)"))
+        };
+        match k.as_str() {
+            "--help" | "-h" => return Ok(None),
+            "--image" => image = Some(PathBuf::from(value()?)),
+            "--box" => {
+                let v = value()?;
+                let n: Vec<f64> = v
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|e| format!("--box {v}: {e}"))?;
+                bbox = Some(
+                    <[f64; 4]>::try_from(n)
+                        .map_err(|_| format!("--box {v}: needs four numbers x0,y0,x1,y1"))?,
+                );
+            }
+            "--side" => {
+                a.side = match value()?.as_str() {
+                    "right" => Side::Right,
+                    "left" => Side::Left,
+                    s => return Err(format!("--side {s}: right or left")),
+                }
+            }
+            "--weights" => a.weights = Some(PathBuf::from(value()?)),
+            "--config" => a.config = Some(value()?),
+            "--mano" => a.mano = Some(PathBuf::from(value()?)),
+            "--rescale" => {
+                let v = value()?;
+                a.rescale = v.parse().map_err(|e| format!("--rescale {v}: {e}"))?;
+            }
+            "--out" => a.out = PathBuf::from(value()?),
+            other => return Err(format!("unknown argument `{other}` (see --help)")),
+        }
+    }
+    a.image = image.ok_or("--image is required (see --help)")?;
+    a.bbox = bbox.ok_or("--box is required (see --help)")?;
+    Ok(Some(a))
+}
+
+fn config(name: Option<&str>, default: WilorModelConfig) -> hopgpu::Result<WilorModelConfig> {
+    match name {
+        None => Ok(default),
+        Some("tiny") => Ok(WilorModelConfig::tiny()),
+        Some("full") => Ok(WilorModelConfig::full()),
+        Some(path) => {
+            let text =
+                hopgpu::io::read_text(std::path::Path::new(path), hopgpu::io::MAX_JSON_FILE_BYTES)?;
+            serde_json::from_str(&text).map_err(|e| hopgpu::Error::format(path, e.to_string()))
+        }
+    }
+}
+
+/// A safetensors file, or a torch checkpoint with its non-float tensors (BatchNorm's int64
+/// `num_batches_tracked`, which eval mode does not use) dropped.
+fn open_weights(p: &std::path::Path) -> hopgpu::Result<hopgpu::nn::WeightStore> {
+    use hopgpu::io::torch;
+    let bytes = hopgpu::io::read_file(p, torch::MAX_CHECKPOINT_FILE_BYTES)?;
+    if torch::is_checkpoint(&bytes) {
+        let mut ck = torch::from_bytes(&p.display().to_string(), &bytes)?;
+        let dropped = ck.retain_floats();
+        if !dropped.is_empty() {
+            eprintln!(
+                "[wilor] {} non-float tensor(s) not read (e.g. {})",
+                dropped.len(),
+                dropped[0]
+            );
+        }
+        ck.into_weight_store()
+    } else {
+        hopgpu::nn::WeightStore::from_bytes(&p.display().to_string(), &bytes)
+    }
+}
+
+fn run(a: &Args) -> hopgpu::Result<()> {
+    let gpu = Gpu::new()?;
+    let (store, random) =
+        match &a.weights {
+            Some(p) => (open_weights(p)?, false),
+            None => {
+                let c = config(a.config.as_deref(), WilorModelConfig::tiny())?;
+                eprintln!(
+                "[wilor] no --weights: RANDOM weights of a {} config (outputs are meaningless; \
+                 this checks the pipeline)",
+                if c == WilorModelConfig::tiny() { "tiny" } else { "given" }
+            );
+                (random_store(&c, 0)?, true)
+            }
+        };
+    let cfg = match (&a.config, random) {
+        (_, true) | (Some(_), false) => {
+            config(a.config.as_deref(), WilorModelConfig::from_store(&store)?)?
+        }
+        (None, false) => WilorModelConfig::from_store(&store)?,
+    };
+    let mano = model_or_synthetic(a.mano.as_deref(), Side::Right)?;
+    let model = WilorModel::load(&gpu, &store, "", &cfg, &mano)?;
+    let image = load_rgb(&a.image)?;
+    let crop = HandCrop::from_box(a.bbox, a.side == Side::Right, a.rescale)?;
+    let plan = model.plan(&gpu, 1)?;
+    let (out, frames) = estimate(&gpu, &model, &plan, &image, &[crop])?;
+    let f = &frames[0];
+    if let Some(s) = f.antialias_sigma_omitted {
+        eprintln!(
+            "[wilor] WARNING: WiLoR blurs the frame (σ = {s:.2} px) before a crop this large; \
+             hopgpu does not yet, so the crop differs from WiLoR's"
+        );
+    }
+    std::fs::create_dir_all(&a.out).map_err(|e| hopgpu::Error::io(&a.out, e))?;
+    // WiLoR's demo draws a left hand with the right hand's triangles reversed.
+    let faces: Vec<[u32; 3]> = mano
+        .faces
+        .iter()
+        .map(|&[x, y, z]| if crop.right { [x, y, z] } else { [x, z, y] })
+        .collect();
+    write_obj(
+        a.out.join("hand.obj"),
+        &format!(
+            "WiLoR hand ({}), frame camera, metres{}",
+            if crop.right { "right" } else { "left" },
+            if random { "; RANDOM weights" } else { "" }
+        ),
+        &f.posed_vertices(),
+        &faces,
+    )?;
+    let side = if crop.right { "right" } else { "left" };
+    let init = serde_json::json!({
+        "camera": f.camera(),
+        "hand": {"side": side, "mesh": "hand.obj", "mano": f.mano},
+    });
+    let j = serde_json::json!({
+        "model": {
+            "weights": a.weights.as_ref().map_or("random (generated)".into(), |p| p.display().to_string()),
+            "random_weights": random,
+            "config": cfg,
+        },
+        "mano": {"source": mano.source, "synthetic": mano.synthetic},
+        "image": {"path": a.image.display().to_string(), "width": image.width(), "height": image.height()},
+        "box": a.bbox,
+        "crop": {"center": crop.center, "size": crop.size, "right": crop.right, "rescale": a.rescale},
+        "crop_outputs": {
+            "pred_cam": out.pred_cam,
+            "pred_cam_t": out.pred_cam_t,
+            "global_orient": &out.rotations[..9],
+            "hand_pose": &out.rotations[9..],
+            "betas": out.betas,
+            "pred_vertices": out.vertices,
+            "pred_keypoints_3d": out.keypoints_3d,
+            "pred_keypoints_2d": out.keypoints_2d,
+            "note": "the crop's frame: a left hand's are those of its mirrored (right-hand) crop"
+        },
+        "frame": {
+            "pred_cam": f.pred_cam,
+            "cam_t_full": f.cam_t_full,
+            "focal_length": f.focal,
+            "img_size": f.img_size,
+            "vertices": f.vertices,
+            "keypoints_3d": f.keypoints_3d,
+            "keypoints_2d": f.keypoints_2d,
+            "mano": f.mano,
+            "antialias_sigma_omitted": f.antialias_sigma_omitted,
+        },
+    });
+    for (name, v) in [("wilor.json", &j), ("hand_init.json", &init)] {
+        let p = a.out.join(name);
+        let text =
+            serde_json::to_string_pretty(v).map_err(|e| hopgpu::Error::Invalid(e.to_string()))?;
+        std::fs::write(&p, text).map_err(|e| hopgpu::Error::io(&p, e))?;
+    }
+    eprintln!(
+        "[wilor] {side} hand: cam_t_full {:?}, outputs in {}",
+        f.cam_t_full,
+        a.out.display()
+    );
+    if random || mano.synthetic {
+        eprintln!("[wilor] NOTE: random weights and/or the synthetic MANO: the hand is not a real estimate");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match parse() {
+        Ok(None) => {
+            println!("{USAGE}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("wilor: {e}");
+            ExitCode::from(2)
+        }
+        Ok(Some(a)) => match run(&a) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("wilor: {e}");
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
