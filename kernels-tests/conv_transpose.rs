@@ -41,7 +41,7 @@ fn wilor_deconvolution_matches_twin() {
             let (got, want) = run(&d, 10 + i as u64, true);
             assert_close(&format!("k4s2p1 {d:?}"), &got, &want, 1e-5);
             if relu {
-                assert!(want.iter().any(|&v| v == 0.0) || want.len() <= 4);
+                assert!(want.contains(&0.0) || want.len() <= 4);
             }
         }
     }

@@ -128,3 +128,42 @@ fn wilor_hand_initialises_fit() {
     assert!(hp.hand_pose.iter().all(|x| x.is_finite()));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn wilor_model_names_every_weight_problem() {
+    let cfg = WilorModelConfig::tiny();
+    let good = random_store(&cfg, 1).unwrap();
+    let mut tensors: Vec<(String, hopgpu::nn::weights::HostTensor)> = good
+        .names()
+        .iter()
+        .filter(|n| !n.ends_with("deconv.deconv.1.4.running_var"))
+        .map(|n| (n.to_string(), good.get(n).unwrap().clone()))
+        .collect();
+    // A mis-shaped refinement weight, a non-finite backbone one, an unexpected tensor.
+    for (n, t) in tensors.iter_mut() {
+        if n == "refine_net.dec_cam.weight" {
+            t.shape = vec![t.shape[1], t.shape[0]];
+        }
+        if n == "backbone.last_norm.bias" {
+            t.bytes[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+        }
+    }
+    let extra = good.get("refine_net.dec_cam.bias").unwrap().clone();
+    tensors.push(("refine_net.extra.bias".into(), extra.clone()));
+    tensors.push(("discriminator.x".into(), extra));
+    let bad = hopgpu::nn::WeightStore::from_tensors("bad", tensors, Default::default());
+    let e = WilorModel::load(gpu(), &bad, "", &cfg, &synthetic_hand(Side::Right))
+        .unwrap_err()
+        .to_string();
+    for want in [
+        "refine_net.deconv.deconv.1.4.running_var",
+        "refine_net.dec_cam.weight",
+        "backbone.last_norm.bias",
+        "unexpected tensor `refine_net.extra.bias`",
+    ] {
+        assert!(e.contains(want), "{want} not in: {e}");
+    }
+    assert!(!e.contains("discriminator"), "{e}");
+    // A left MANO model is refused.
+    assert!(WilorModel::load(gpu(), &good, "", &cfg, &synthetic_hand(Side::Left)).is_err());
+}

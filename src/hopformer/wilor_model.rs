@@ -796,9 +796,8 @@ pub fn random_store(config: &WilorModelConfig, seed: u64) -> Result<WeightStore>
             vec![10.0, 0.0, 0.0]
         } else if name.ends_with("init_betas") || name.ends_with("running_mean") {
             vec![0.0; n]
-        } else if name.ends_with("running_var") {
-            vec![1.0; n]
-        } else if name.contains("norm") && name.ends_with(".weight")
+        } else if name.ends_with("running_var")
+            || name.contains("norm") && name.ends_with(".weight")
             || name.contains("deconv.deconv.") && name.ends_with(".weight") && shape.len() == 1
         {
             vec![1.0; n]

@@ -202,10 +202,10 @@ pub fn fold_batchnorm(
 ) -> (Vec<f32>, Vec<f32>) {
     let mut out = vec![0.0f32; w.len()];
     for ci in 0..cin {
-        for co in 0..cout {
+        for (co, sc) in scale.iter().enumerate().take(cout) {
             for t in 0..k {
                 let i = (ci * cout + co) * k + t;
-                out[i] = (w[i] as f64 * scale[co]) as f32;
+                out[i] = (w[i] as f64 * sc) as f32;
             }
         }
     }
