@@ -350,6 +350,7 @@ if __name__ == "__main__":
          "crops from input.image with the demo's conventions (rescale 2.0); init_cam s = 40 so "
          "that the projected vertices spread over the feature maps")
     case("wilor_crops64_batch3", 12, 3, [1.0, 0.05, -0.05], None,
-         "random 64-pixel crops (a 4 x 3 token grid), init_cam s = 1 as trained WiLoR's: the "
-         "vertices project near the maps' first pixel, where WiLoR's refinement camera puts them",
+         "random 64-pixel crops (a 4 x 3 token grid), init_cam s = 1: the vertices project "
+         "within a pixel of the maps' top-left corner, as WiLoR's refinement camera puts them at "
+         "any s of order 1-10 (a trained model's), so the zero padding's partial taps are tested",
          side=64)
