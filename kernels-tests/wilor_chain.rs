@@ -57,7 +57,9 @@ fn wilor_hand_initialises_fit() {
     let cfg = WilorModelConfig::tiny();
     let store = random_store(&cfg, 5).unwrap();
     let model = WilorModel::load(g, &store, "", &cfg, &right).unwrap();
-    let plan = model.plan(g, 2).unwrap();
+    let plan = model
+        .plan_frame(g, img.width() as usize, img.height() as usize, 2)
+        .unwrap();
     // The same box as a right and as a left hand in one batch.
     let crops = [true, false].map(|r| HandCrop::from_box(bbox, r, DEMO_RESCALE).unwrap());
     let (out, frames) = estimate(g, &model, &plan, &img, &crops).unwrap();
@@ -166,4 +168,42 @@ fn wilor_model_names_every_weight_problem() {
     assert!(!e.contains("discriminator"), "{e}");
     // A left MANO model is refused.
     assert!(WilorModel::load(gpu(), &good, "", &cfg, &synthetic_hand(Side::Left)).is_err());
+}
+
+#[test]
+fn estimate_is_one_submit_and_equals_the_model_on_the_twins_crops() {
+    use hopgpu::gpu::Gpu;
+    use hopgpu::kernels::preprocess::{cpu as pre, BoxCropDesc};
+    let g = Gpu::new().unwrap(); // own device: exact submit count
+    let right = hopgpu::hand::synthetic_hand(hopgpu::hand::Side::Right);
+    let cfg = WilorModelConfig::tiny();
+    let store = random_store(&cfg, 8).unwrap();
+    let model = WilorModel::load(&g, &store, "", &cfg, &right).unwrap();
+    let (w, h) = (120u32, 90u32);
+    let mut rng = Rng::new(200);
+    let raw: Vec<u8> = (0..w * h * 3)
+        .map(|_| (rng.next_u64() >> 56) as u8)
+        .collect();
+    let img = image::RgbImage::from_raw(w, h, raw.clone()).unwrap();
+    let crops = [
+        HandCrop::from_box([20.0, 15.0, 60.0, 70.0], true, DEMO_RESCALE).unwrap(),
+        HandCrop::from_box([70.0, 30.0, 110.0, 80.0], false, DEMO_RESCALE).unwrap(),
+    ];
+    let plan = model.plan_frame(&g, w as usize, h as usize, 2).unwrap();
+    plan.set_frame(&g, &img, &crops, cfg.image_size).unwrap();
+    let before = g.submit_count();
+    plan.run(&g).unwrap();
+    assert_eq!(g.submit_count() - before, 1, "crops and model: one submit");
+    let (out, _) = estimate(&g, &model, &plan, &img, &crops).unwrap();
+    // The same model on crops from the crop kernel's twin, through the crop-input plan.
+    let s = cfg.image_size;
+    let items: Vec<_> = crops.iter().map(|c| c.box_crop(0, s)).collect();
+    let d = BoxCropDesc::imagenet(w as usize, h as usize, 1, 2, s, s);
+    let x = pre::crop_boxes_normalize(&d, &raw, &items);
+    let two = model.plan(&g, 2).unwrap();
+    two.set_input(&g, &x).unwrap();
+    two.run(&g).unwrap();
+    let want = two.outputs(&g).unwrap();
+    assert_close("vertices", &out.vertices, &want.vertices, 1e-5);
+    assert_close("pred_cam_t", &out.pred_cam_t, &want.pred_cam_t, 1e-5);
 }

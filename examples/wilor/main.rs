@@ -163,7 +163,7 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     let model = WilorModel::load(&gpu, &store, "", &cfg, &mano)?;
     let image = load_rgb(&a.image)?;
     let crop = HandCrop::from_box(a.bbox, a.side == Side::Right, a.rescale)?;
-    let plan = model.plan(&gpu, 1)?;
+    let plan = model.plan_frame(&gpu, image.width() as usize, image.height() as usize, 1)?;
     let (out, frames) = estimate(&gpu, &model, &plan, &image, &[crop])?;
     let f = &frames[0];
     if let Some(s) = f.antialias_sigma_omitted {

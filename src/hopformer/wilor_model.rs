@@ -183,6 +183,8 @@ pub struct WilorPlan {
     pub batch: usize,
     input: Tensor,
     _zero_transl: Tensor,
+    /// For [`WilorModel::plan_frame`]: the frame, the crop box table and its description.
+    frame: Option<(Tensor, Tensor, BoxCropDesc)>,
 }
 
 /// Host copies of WiLoR's outputs for a batch (row-major, per crop).
@@ -263,6 +265,23 @@ impl WilorModel {
 
     /// Compiles the forward for `batch` normalised crops [batch, 3, S, S] (S = `image_size`).
     pub fn plan(&self, gpu: &Gpu, batch: usize) -> Result<WilorPlan> {
+        self.build(gpu, batch, None)
+    }
+
+    /// A plan that cuts its `batch` crops from one `width × height` frame itself (the batched
+    /// crop kernel, boxes a runtime table): crop and model in one submit. Run it with
+    /// [`estimate`].
+    pub fn plan_frame(
+        &self,
+        gpu: &Gpu,
+        width: usize,
+        height: usize,
+        batch: usize,
+    ) -> Result<WilorPlan> {
+        self.build(gpu, batch, Some((width, height)))
+    }
+
+    fn build(&self, gpu: &Gpu, batch: usize, frame: Option<(usize, usize)>) -> Result<WilorPlan> {
         if batch == 0 {
             return Err(Error::Invalid(
                 "WiLoR plan: batch must be at least 1".into(),
@@ -274,6 +293,21 @@ impl WilorModel {
         let mut p = PlanBuilder::new(gpu);
         let x = p.external(&input);
         let z = p.external(&zero);
+        let frame = match frame {
+            None => None,
+            Some((w, h)) => {
+                let d = BoxCropDesc::imagenet(w, h, 1, batch, s, s);
+                d.validate()?;
+                let pixels = w
+                    .checked_mul(h)
+                    .ok_or_else(|| Error::Invalid("WiLoR frame size overflows".into()))?;
+                let img = gpu.zeros("wilor.frame (packed RGB8)", &[pixels])?;
+                let boxes = gpu.zeros("wilor.crop boxes", &[batch, preprocess::BOX_WORDS])?;
+                let (iv, bv) = (p.external(&img), p.external(&boxes));
+                preprocess::crop_boxes_normalize(&mut p, &d, iv, bv, x)?;
+                Some((img, boxes, d))
+            }
+        };
         let cut = self.backbone.crop(&mut p, x)?;
         let o = self.backbone.forward_all(&mut p, cut)?;
         let m = o.mano.ok_or_else(|| {
@@ -336,6 +370,7 @@ impl WilorModel {
             batch,
             input,
             _zero_transl: zero,
+            frame,
         })
     }
 
@@ -398,6 +433,42 @@ fn split_rotations(p: &mut PlanBuilder, batch: usize, rot: Value) -> Result<(Val
 }
 
 impl WilorPlan {
+    /// For a [`WilorModel::plan_frame`] plan: uploads the frame and the box table of `crops`
+    /// (S = the model's `image_size`), so that the next run cuts them itself.
+    pub fn set_frame(
+        &self,
+        gpu: &Gpu,
+        image: &image::RgbImage,
+        crops: &[HandCrop],
+        s: usize,
+    ) -> Result<()> {
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        let Some((img, boxes, d)) = &self.frame else {
+            return Err(Error::Invalid(
+                "this WiLoR plan takes crops (set_input); cut them from a frame with a plan \
+                 from WilorModel::plan_frame"
+                    .into(),
+            ));
+        };
+        if (d.width, d.height) != (w, h) {
+            return Err(Error::shape(
+                "WiLoR frame",
+                format!("{}×{} pixels (the plan's size)", d.width, d.height),
+                format!("{w}×{h}"),
+            ));
+        }
+        if crops.len() != self.batch {
+            return Err(Error::Invalid(format!(
+                "{} hand crops for a WiLoR plan of {}",
+                crops.len(),
+                self.batch
+            )));
+        }
+        let items: Vec<BoxCrop> = crops.iter().map(|c| c.box_crop(0, s)).collect();
+        gpu.write(boxes, &preprocess::pack_boxes(d, &items)?)?;
+        gpu.write(img, &preprocess::pack_rgb8(image.as_raw()))
+    }
+
     /// Uploads `crops` [batch, 3, S, S] (normalised RGB, ImageNet statistics).
     pub fn set_input(&self, gpu: &Gpu, crops: &[f32]) -> Result<()> {
         let n: usize = self.input.shape().iter().product();
@@ -828,9 +899,9 @@ pub fn random_store(config: &WilorModelConfig, seed: u64) -> Result<WeightStore>
     ))
 }
 
-/// WiLoR on hands of one frame: the crops (one batched `crop_boxes_normalize`, left hands
-/// mirrored), the model's plan (compiled for `crops.len()`), and the demo's conventions per
-/// hand. Two submits: the crops, then the model.
+/// WiLoR on hands of one frame with a [`WilorModel::plan_frame`] plan of `crops.len()`:
+/// the crops (the batched `crop_boxes_normalize`, left hands mirrored) and the model in one
+/// submit, then the demo's conventions per hand.
 pub fn estimate(
     gpu: &Gpu,
     model: &WilorModel,
@@ -846,29 +917,8 @@ pub fn estimate(
         )));
     }
     let (w, h) = (image.width() as usize, image.height() as usize);
-    let s = model.config.image_size;
-    let items: Vec<BoxCrop> = crops.iter().map(|c| c.box_crop(0, s)).collect();
-    let d = BoxCropDesc::imagenet(w, h, 1, items.len(), s, s);
-    let img = gpu.upload(
-        "frame (packed RGB8)",
-        &[h, w],
-        &preprocess::pack_rgb8(image.as_raw()),
-    )?;
-    let boxes = gpu.upload(
-        "hand boxes",
-        &[items.len(), preprocess::BOX_WORDS],
-        &preprocess::pack_boxes(&d, &items)?,
-    )?;
-    {
-        let mut p = PlanBuilder::new(gpu);
-        let (iv, bv, ov) = (
-            p.external(&img),
-            p.external(&boxes),
-            p.external(&plan.input),
-        );
-        preprocess::crop_boxes_normalize(&mut p, &d, iv, bv, ov)?;
-        p.build()?.run(gpu)?;
-    }
+    plan.set_frame(gpu, image, crops, model.config.image_size)?;
+    // Crop and model: one submit.
     plan.run(gpu)?;
     let out = plan.outputs(gpu)?;
     let frames = crops
