@@ -325,14 +325,15 @@ fn soft_silhouette_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)
 
 /// WiLoR's crops of `image` [H, W, 3] (RGB values as float32) for `boxes` [B, 4] and `right`
 /// [B], as the `wilor` example makes them: the demo's box → crop, one batched
-/// `crop_boxes_normalize` (left hands mirrored by the kernel).
+/// `crop_boxes_antialias` (left hands mirrored by the kernel, large crops blurred first);
+/// and the same by the kernel's CPU twin.
 pub fn wilor_crops_gpu(
     image: &[f32],
     shape: &[usize],
     boxes: &[f32],
     right: &[f32],
     side: usize,
-) -> hopgpu::Result<Vec<f32>> {
+) -> hopgpu::Result<(Vec<f32>, Vec<f32>)> {
     use hopgpu::hopformer::wilor_model::{HandCrop, DEMO_RESCALE};
     use hopgpu::kernels::preprocess::{self, BoxCropDesc};
     let (h, w) = (shape[0], shape[1]);
@@ -360,9 +361,10 @@ pub fn wilor_crops_gpu(
     let o = g.zeros("crops", &[items.len(), 3, side, side])?;
     let mut plan = PlanBuilder::new(g);
     let (tv, bv, ov) = (plan.external(&t), plan.external(&tb), plan.external(&o));
-    preprocess::crop_boxes_normalize(&mut plan, &d, tv, bv, ov)?;
+    preprocess::crop_boxes_antialias(&mut plan, &d, tv, bv, ov)?;
     plan.build()?.run(g)?;
-    g.download(&o)
+    let twin = preprocess::cpu::crop_boxes_antialias(&d, &rgb, &items);
+    Ok((g.download(&o)?, twin))
 }
 
 fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
@@ -384,8 +386,9 @@ fn wilor_case(store: &WeightStore) -> hopgpu::Result<Vec<(String, f64)>> {
         let (img, shape) = input(store, "image")?;
         let (boxes, _) = input(store, "boxes")?;
         let (right, _) = input(store, "right")?;
-        let got = wilor_crops_gpu(&img, &shape, &boxes, &right, config.image_size)?;
+        let (got, twin) = wilor_crops_gpu(&img, &shape, &boxes, &right, config.image_size)?;
         errs.push(("gpu crops".into(), rel_err(&got, &want)));
+        errs.push(("cpu crops".into(), rel_err(&twin, &want)));
         (want, right.len())
     };
     let g = gpu();

@@ -249,26 +249,31 @@ fn batched_boxes_match_twin_and_the_single_crop_kernel_mirrored_and_missing() {
                 image: 0,
                 rect: Some([0.21 * wf, 0.13 * hf, 0.55 * wf, 0.7 * hf]),
                 mirror: false,
+                blur_sigma: 0.0,
             },
             BoxCrop {
                 image: 2,
                 rect: Some([-0.3 * wf, 0.4 * hf, 1.1 * wf, 0.9 * hf]),
                 mirror: true,
+                blur_sigma: 0.0,
             },
             BoxCrop {
                 image: 1,
                 rect: None,
                 mirror: false,
+                blur_sigma: 0.0,
             },
             BoxCrop {
                 image: 1,
                 rect: Some([0.37 * wf + 0.13, 0.41 * hf - 0.07, 2.5, 1.75]),
                 mirror: true,
+                blur_sigma: 0.0,
             },
             BoxCrop {
                 image: 2,
                 rect: Some([0.0, 0.0, wf, hf]),
                 mirror: false,
+                blur_sigma: 0.0,
             },
         ];
         let d = BoxCropDesc::imagenet(w, h, images, crops.len(), oh, ow);
@@ -319,6 +324,7 @@ fn batched_boxes_refuse_bad_tables() {
         image: 0,
         rect: Some([0.0, 0.0, 4.0, 4.0]),
         mirror: false,
+        blur_sigma: 0.0,
     };
     let e = preprocess::pack_boxes(&d, &[ok]).unwrap_err().to_string();
     assert!(e.contains("crop boxes") && e.contains('2'), "{e}");
@@ -343,4 +349,130 @@ fn batched_boxes_refuse_bad_tables() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("crop 1") && e.contains("crop_w"), "{e}");
+}
+
+#[test]
+fn gaussian_blur_twin_matches_scipy() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("kernels-tests/blur/gaussian_filter.safetensors");
+    let store = hopgpu::nn::WeightStore::open(&path).unwrap();
+    let img: Vec<u8> = store
+        .f32("image", None)
+        .unwrap()
+        .iter()
+        .map(|&v| v as u8)
+        .collect();
+    for sigma in [0.1f64, 0.3, 0.9, 2.5] {
+        let want = store.f32(&format!("blur_{sigma}"), None).unwrap();
+        let got: Vec<f32> = cpu::gaussian_blur(&img, 17, 13, sigma)
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        assert_close(&format!("σ {sigma}"), &got, &want, 1e-6);
+    }
+}
+
+/// The antialias kernel on the GPU with a NaN-poisoned output.
+fn gpu_antialias(
+    d: &preprocess::BoxCropDesc,
+    images: &[u8],
+    crops: &[preprocess::BoxCrop],
+) -> Vec<f32> {
+    let ti = upload(
+        "images",
+        &[d.images, d.height, d.width],
+        &preprocess::pack_rgb8(images),
+    );
+    let tb = upload(
+        "boxes",
+        &[d.items, preprocess::BOX_WORDS],
+        &preprocess::pack_boxes(d, crops).unwrap(),
+    );
+    let out = poisoned("crops", &[d.items, 3, d.out_h, d.out_w]);
+    run_one(&out, |p, o| {
+        let (iv, bv) = (p.external(&ti), p.external(&tb));
+        preprocess::crop_boxes_antialias(p, d, iv, bv, o)
+    })
+}
+
+#[test]
+fn antialias_crops_match_the_blur_then_crop_twin() {
+    use preprocess::{BoxCrop, BoxCropDesc};
+    let mut rng = Rng::new(143);
+    for &(w, h, oh, ow) in &[
+        (7usize, 5usize, 3usize, 2usize),
+        (33, 41, 9, 7),
+        (64, 48, 17, 24),
+    ] {
+        let rgb: Vec<u8> = (0..2).flat_map(|_| random_rgb(&mut rng, w, h)).collect();
+        let (wf, hf) = (w as f32, h as f32);
+        let crops = [
+            // Downscaling with blur, partly outside the image, mirrored.
+            BoxCrop {
+                image: 1,
+                rect: Some([-0.2 * wf, 0.1 * hf, 1.1 * wf, 0.9 * hf]),
+                mirror: true,
+                blur_sigma: 0.9,
+            },
+            // No blur: the plain crop.
+            BoxCrop {
+                image: 0,
+                rect: Some([0.21 * wf, 0.13 * hf, 0.55 * wf, 0.7 * hf]),
+                mirror: false,
+                blur_sigma: 0.0,
+            },
+            // σ below 1/8: radius 0.
+            BoxCrop {
+                image: 0,
+                rect: Some([0.0, 0.0, wf, hf]),
+                mirror: false,
+                blur_sigma: 0.1,
+            },
+            // A wide kernel, wider than the small images.
+            BoxCrop {
+                image: 1,
+                rect: Some([0.3 * wf, 0.2 * hf, 0.5 * wf, 0.5 * hf]),
+                mirror: false,
+                blur_sigma: 2.5,
+            },
+            BoxCrop {
+                image: 0,
+                rect: None,
+                mirror: false,
+                blur_sigma: 3.0,
+            },
+        ];
+        let d = BoxCropDesc::imagenet(w, h, 2, crops.len(), oh, ow);
+        let got = gpu_antialias(&d, &rgb, &crops);
+        let what = format!("{w}x{h} -> {oh}x{ow}");
+        assert_close(
+            &what,
+            &got,
+            &cpu::crop_boxes_antialias(&d, &rgb, &crops),
+            1e-5,
+        );
+        // σ = 0 is the plain crop.
+        let n = 3 * oh * ow;
+        let plain = gpu_boxes(&d, &rgb, &crops);
+        assert_close(
+            &format!("{what}: σ = 0"),
+            &got[n..2 * n],
+            &plain[n..2 * n],
+            1e-6,
+        );
+        assert!(
+            got[4 * n..].iter().all(|&v| v == 0.0),
+            "{what}: missing box not zero"
+        );
+    }
+    // σ out of range is an error naming the crop.
+    let d = BoxCropDesc::imagenet(8, 8, 1, 1, 4, 4);
+    let bad = BoxCrop {
+        image: 0,
+        rect: Some([0.0, 0.0, 8.0, 8.0]),
+        mirror: false,
+        blur_sigma: 17.0,
+    };
+    let e = preprocess::pack_boxes(&d, &[bad]).unwrap_err().to_string();
+    assert!(e.contains("crop 0") && e.contains("blur"), "{e}");
 }

@@ -89,9 +89,9 @@ fn wilor_hand_initialises_fit() {
             1e-5,
         );
         assert!(f.cam_t_full[2] > 0.0 && f.cam_t_full.iter().all(|x| x.is_finite()));
-        // WiLoR blurs before crops over 2.2 × the input side (here 64 px); hopgpu reports it.
+        // WiLoR blurs before crops over 2.2 × the input side (here 64 px), and so does hopgpu.
         let factor = crops[0].size / 64.0 / 2.0;
-        match f.antialias_sigma_omitted {
+        match f.antialias_sigma {
             Some(sigma) => assert!(factor > 1.1 && (sigma - (factor - 1.0) / 2.0).abs() < 1e-12),
             None => assert!(factor <= 1.1),
         }
@@ -199,7 +199,7 @@ fn estimate_is_one_submit_and_equals_the_model_on_the_twins_crops() {
     let s = cfg.image_size;
     let items: Vec<_> = crops.iter().map(|c| c.box_crop(0, s)).collect();
     let d = BoxCropDesc::imagenet(w as usize, h as usize, 1, 2, s, s);
-    let x = pre::crop_boxes_normalize(&d, &raw, &items);
+    let x = pre::crop_boxes_antialias(&d, &raw, &items);
     let two = model.plan(&g, 2).unwrap();
     two.set_input(&g, &x).unwrap();
     two.run(&g).unwrap();

@@ -129,3 +129,89 @@ fn crop_boxes_normalize(@builtin(workgroup_id) wg: vec3<u32>,
     out[o0 + bp.n] = o.y;
     out[o0 + 2u * bp.n] = o.z;
 }
+
+// ---------------------------------------------------------------------------------------------
+// `crop_boxes_antialias`: `crop_boxes_normalize` of the image blurred first (WiLoR's
+// anti-aliasing before large crops: skimage `gaussian`, i.e. scipy's `gaussian_filter` with
+// mode 'nearest' and truncate 4, per channel). Box words 10 and 11 hold σ (px, f32) and the
+// kernel radius r = ⌊4σ + 0.5⌋ (u32). The blur is evaluated only where the bilinear taps need
+// it: each in-image tap is Σ g(a − tap) · image(clamp(a)), so the two taps of an axis combine
+// into one weight per source column u(a) = w0 · g(a − i) + w1 · g(a − i − 1) over 2r + 2 columns
+// (likewise rows), and a tap outside the image reads 0 (its weight w is 0) as in the plain crop.
+
+fn gauss(d: i32, sigma: f32, r: i32, norm: f32) -> f32 {
+    if (d < -r || d > r) { return 0.0; }
+    let x = f32(d) / sigma;
+    return exp(-0.5 * x * x) / norm;
+}
+
+@compute @workgroup_size(256)
+fn crop_boxes_antialias(@builtin(workgroup_id) wg: vec3<u32>,
+                        @builtin(num_workgroups) nwg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let g = (wg.y * nwg.x + wg.x) * 256u + lid;
+    if (g >= bp.n * bp.items) { return; }
+    let k = g / bp.n;
+    let i = g % bp.n;
+    let b = k * 12u;
+    let flags = boxes[b + 8u];
+    let o0 = k * 3u * bp.n + i;
+    if ((flags & 2u) == 0u) {
+        out[o0] = 0.0;
+        out[o0 + bp.n] = 0.0;
+        out[o0 + 2u * bp.n] = 0.0;
+        return;
+    }
+    let image = min(boxes[b + 9u], bp.images - 1u);
+    let base = image * bp.w * bp.h;
+    var ox = i % bp.out_w;
+    if ((flags & 1u) != 0u) { ox = bp.out_w - 1u - ox; }
+    let oy = i / bp.out_w;
+    let tx = tap(ox, bitcast<i32>(boxes[b]), bitcast<f32>(boxes[b + 2u]),
+                 bitcast<f32>(boxes[b + 4u]), bitcast<f32>(boxes[b + 5u]));
+    let ty = tap(oy, bitcast<i32>(boxes[b + 1u]), bitcast<f32>(boxes[b + 3u]),
+                 bitcast<f32>(boxes[b + 6u]), bitcast<f32>(boxes[b + 7u]));
+    let sigma = bitcast<f32>(boxes[b + 10u]);
+    let r = i32(boxes[b + 11u]);
+    // Normalisation of the truncated kernel (r = 0: the identity).
+    var norm = 1.0;
+    if (r > 0) {
+        norm = 0.0;
+        for (var d = -r; d <= r; d++) { norm += gauss(d, sigma, r, 1.0); }
+    }
+    let wi = i32(bp.w);
+    let hi = i32(bp.h);
+    // Tap weights; a tap outside the image reads 0.
+    let wx0 = select(0.0, 1.0 - tx.t, tx.i >= 0 && tx.i < wi);
+    let wx1 = select(0.0, tx.t, tx.i + 1 >= 0 && tx.i + 1 < wi);
+    let wy0 = select(0.0, 1.0 - ty.t, ty.i >= 0 && ty.i < hi);
+    let wy1 = select(0.0, ty.t, ty.i + 1 >= 0 && ty.i + 1 < hi);
+    var acc = vec3<f32>(0.0);
+    for (var bb = ty.i - r; bb <= ty.i + 1 + r; bb++) {
+        var v = 0.0;
+        if (r == 0) {
+            v = select(0.0, wy0, bb == ty.i) + select(0.0, wy1, bb == ty.i + 1);
+        } else {
+            v = wy0 * gauss(bb - ty.i, sigma, r, norm) + wy1 * gauss(bb - ty.i - 1, sigma, r, norm);
+        }
+        if (v == 0.0) { continue; }
+        let row = base + u32(clamp(bb, 0, hi - 1)) * bp.w;
+        var racc = vec3<f32>(0.0);
+        for (var a = tx.i - r; a <= tx.i + 1 + r; a++) {
+            var u = 0.0;
+            if (r == 0) {
+                u = select(0.0, wx0, a == tx.i) + select(0.0, wx1, a == tx.i + 1);
+            } else {
+                u = wx0 * gauss(a - tx.i, sigma, r, norm) + wx1 * gauss(a - tx.i - 1, sigma, r, norm);
+            }
+            racc += u * rgb(img[row + u32(clamp(a, 0, wi - 1))]);
+        }
+        acc += v * racc;
+    }
+    let mean = vec3<f32>(bp.mean_r, bp.mean_g, bp.mean_b);
+    let sd = vec3<f32>(bp.std_r, bp.std_g, bp.std_b);
+    let o = (acc / 255.0 - mean) / sd;
+    out[o0] = o.x;
+    out[o0 + bp.n] = o.y;
+    out[o0 + 2u * bp.n] = o.z;
+}

@@ -30,6 +30,8 @@ placed in the frame's camera (focal 5000/256 · max(W, H), principal point at th
   --weights  wilor_final.ckpt (its state_dict) or a safetensors file of the same names
              (backbone.*, refine_net.*); without it the weights are RANDOM, generated for
              --config (default tiny): a pipeline check, not a hand estimate
+  --map      the name map the weights are read through (a built-in name or a JSON file,
+             weights-format/NAMEMAP.md; default `wilor`); unplaced tensors are reported
   --config   tiny, full (default with --weights: the file's `config` metadata, else full), or a
              JSON WilorModelConfig
   --mano     the right MANO model (file, or MANO's models/ folder; weights-format/MANO.md);
@@ -42,6 +44,7 @@ struct Args {
     bbox: [f64; 4],
     side: Side,
     weights: Option<PathBuf>,
+    map: Option<String>,
     config: Option<String>,
     mano: Option<PathBuf>,
     rescale: f64,
@@ -56,6 +59,7 @@ fn parse() -> Result<Option<Args>, String> {
         bbox: [0.0; 4],
         side: Side::Right,
         weights: None,
+        map: None,
         config: None,
         mano: None,
         rescale: DEMO_RESCALE,
@@ -89,6 +93,7 @@ fn parse() -> Result<Option<Args>, String> {
                 }
             }
             "--weights" => a.weights = Some(PathBuf::from(value()?)),
+            "--map" => a.map = Some(value()?),
             "--config" => a.config = Some(value()?),
             "--mano" => a.mano = Some(PathBuf::from(value()?)),
             "--rescale" => {
@@ -117,32 +122,20 @@ fn config(name: Option<&str>, default: WilorModelConfig) -> hopgpu::Result<Wilor
     }
 }
 
-/// A safetensors file, or a torch checkpoint with its non-float tensors (BatchNorm's int64
-/// `num_batches_tracked`, which eval mode does not use) dropped.
-fn open_weights(p: &std::path::Path) -> hopgpu::Result<hopgpu::nn::WeightStore> {
-    use hopgpu::io::torch;
-    let bytes = hopgpu::io::read_file(p, torch::MAX_CHECKPOINT_FILE_BYTES)?;
-    if torch::is_checkpoint(&bytes) {
-        let mut ck = torch::from_bytes(&p.display().to_string(), &bytes)?;
-        let dropped = ck.retain_floats();
-        if !dropped.is_empty() {
-            eprintln!(
-                "[wilor] {} non-float tensor(s) not read (e.g. {})",
-                dropped.len(),
-                dropped[0]
-            );
-        }
-        ck.into_weight_store()
-    } else {
-        hopgpu::nn::WeightStore::from_bytes(&p.display().to_string(), &bytes)
-    }
+/// A safetensors file or a torch checkpoint (WiLoR's `wilor_final.ckpt`: Lightning's
+/// `state_dict`), through the name map `map` (default `wilor`: `backbone.*` and `refine_net.*`
+/// kept; BatchNorm's step counters, the discriminator, MANO's buffers and `initialized`
+/// dropped). Every tensor the map does not place is reported at once.
+fn open_weights(p: &std::path::Path, map: &str) -> hopgpu::Result<hopgpu::nn::WeightStore> {
+    let map = hopgpu::nn::NameMap::resolve(map)?;
+    map.map_file(p)?.into_store()
 }
 
 fn run(a: &Args) -> hopgpu::Result<()> {
     let gpu = Gpu::new()?;
     let (store, random) =
         match &a.weights {
-            Some(p) => (open_weights(p)?, false),
+            Some(p) => (open_weights(p, a.map.as_deref().unwrap_or("wilor"))?, false),
             None => {
                 let c = config(a.config.as_deref(), WilorModelConfig::tiny())?;
                 eprintln!(
@@ -166,10 +159,9 @@ fn run(a: &Args) -> hopgpu::Result<()> {
     let plan = model.plan_frame(&gpu, image.width() as usize, image.height() as usize, 1)?;
     let (out, frames) = estimate(&gpu, &model, &plan, &image, &[crop])?;
     let f = &frames[0];
-    if let Some(s) = f.antialias_sigma_omitted {
+    if let Some(s) = f.antialias_sigma {
         eprintln!(
-            "[wilor] WARNING: WiLoR blurs the frame (σ = {s:.2} px) before a crop this large; \
-             hopgpu does not yet, so the crop differs from WiLoR's"
+            "[wilor] a large crop: the frame is blurred first (σ = {s:.2} px), as WiLoR does"
         );
     }
     std::fs::create_dir_all(&a.out).map_err(|e| hopgpu::Error::io(&a.out, e))?;
@@ -224,7 +216,7 @@ fn run(a: &Args) -> hopgpu::Result<()> {
             "keypoints_3d": f.keypoints_3d,
             "keypoints_2d": f.keypoints_2d,
             "mano": f.mano,
-            "antialias_sigma_omitted": f.antialias_sigma_omitted,
+            "antialias_sigma_px": f.antialias_sigma,
         },
     });
     for (name, v) in [("wilor.json", &j), ("hand_init.json", &init)] {

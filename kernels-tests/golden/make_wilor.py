@@ -14,6 +14,7 @@ import pickle
 import tempfile
 
 import numpy as np
+import scipy.ndimage
 import smplx
 import torch
 import torch.nn as nn
@@ -232,14 +233,23 @@ def synthetic_mano_layer(tmp):
     return layer, mano
 
 
-def crop_like_wilor(img, box, right, rescale=2.0):
+def crop_like_wilor(img, box, right, side=IMAGE_SIZE, rescale=2.0):
     """ViTDetDataset + generate_image_patch_cv2 in exact arithmetic: the bilinear warp that
     cv2.warpAffine(INTER_LINEAR, BORDER_CONSTANT 0) approximates with 5-bit weights; each tap
-    outside the image reads 0. Left hands: the image mirrored, centre x → W − 1 − x."""
+    outside the image reads 0. Left hands: the image mirrored, centre x → W − 1 − x. Before a
+    large crop (size / side / 2 > 1.1) the whole image is blurred as ViTDetDataset does with
+    skimage's gaussian(sigma, channel_axis=2, preserve_range=True), which is scipy's
+    gaussian_filter with sigma 0 on the channel axis, mode 'nearest', truncate 4."""
     h, w, _ = img.shape
     cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
     size = rescale * max(box[2] - box[0], box[3] - box[1])
-    assert size / IMAGE_SIZE / 2 <= 1.1, "no anti-aliasing blur in these cases"
+    factor = size / side / 2
+    img = img.astype(np.float64)
+    if factor > 1.1:
+        sigma = (factor - 1) / 2
+        img = scipy.ndimage.gaussian_filter(img, sigma=(sigma, sigma, 0), mode="nearest",
+                                            truncate=4.0)
+    IMAGE_SIZE = side
     if not right:
         img = img[:, ::-1]
         cx = w - cx - 1
@@ -290,7 +300,8 @@ def case(name, seed, batch, init_cam, image=None, note="", side=256):
         inputs = {}
         if image is not None:
             img, boxes, right = image
-            crops, centers, sizes = zip(*[crop_like_wilor(img, b, r) for b, r in zip(boxes, right)])
+            crops, centers, sizes = zip(*[crop_like_wilor(img, b, r, side)
+                                          for b, r in zip(boxes, right)])
             x = np.stack(crops)
             inputs.update({"image": img.astype(np.float32), "boxes": np.array(boxes, np.float32),
                            "right": np.array(right, np.float32)})
@@ -307,7 +318,7 @@ def case(name, seed, batch, init_cam, image=None, note="", side=256):
             m = 2 * np.array(right, np.float64) - 1
             cam = expected["pred_cam"].copy()
             cam[:, 1] *= m
-            focal = FOCAL / IMAGE_SIZE * max(img_w, img_h)
+            focal = FOCAL / side * max(img_w, img_h)
             c = np.array(centers)
             bs = np.array(sizes) * cam[:, 0] + 1e-9
             expected["frame_cam_t"] = np.stack([2 * (c[:, 0] - img_w / 2) / bs + cam[:, 1],
@@ -354,3 +365,9 @@ if __name__ == "__main__":
          "within a pixel of the maps' top-left corner, as WiLoR's refinement camera puts them at "
          "any s of order 1-10 (a trained model's), so the zero padding's partial taps are tested",
          side=64)
+    # 64-pixel crops of the same image: every box is large for them, so WiLoR blurs the image
+    # first (sigma 0.20, 0.13 and 0.90 px: radii 1, 1 and 4), the left one mirrored.
+    boxes = [[100.0, 60.0, 170.5, 150.0], [10.0, 150.0, 90.0, 230.0], [40.0, 20.0, 200.0, 200.0]]
+    case("wilor_antialias_batch3", 13, 3, [40.0, 0.3, 0.25], (img, boxes, [1.0, 0.0, 1.0]),
+         "64-pixel crops from input.image, each after WiLoR's anti-aliasing blur (scipy "
+         "gaussian_filter, mode nearest, truncate 4)", side=64)

@@ -451,6 +451,7 @@ impl Hopformer {
                 image: i,
                 rect: Some([square.0, square.1, square.2, square.2]),
                 mirror: false,
+                blur_sigma: 0.0,
             })
             .collect();
         gpu.write(
@@ -464,6 +465,7 @@ impl Hopformer {
                     image: i,
                     rect: Some(rect),
                     mirror: false,
+                    blur_sigma: 0.0,
                 })
                 .collect();
             gpu.write(
@@ -572,6 +574,7 @@ impl InferencePlan {
                         image: t,
                         rect,
                         mirror: side == 1,
+                        blur_sigma: 0.0,
                     });
                 }
             }
@@ -675,6 +678,7 @@ pub fn cpu_forward_frame(
             image: 0,
             rect: Some(hand_view_rect(crop, hh, hw)),
             mirror: false,
+            blur_sigma: 0.0,
         }],
         Protocol::Hopformer { hand_box_scale, .. } => {
             let mut v = Vec::new();
@@ -691,6 +695,7 @@ pub fn cpu_forward_frame(
                     image: 0,
                     rect,
                     mirror: i == 1,
+                    blur_sigma: 0.0,
                 });
             }
             v

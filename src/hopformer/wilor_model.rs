@@ -304,7 +304,7 @@ impl WilorModel {
                 let img = gpu.zeros("wilor.frame (packed RGB8)", &[pixels])?;
                 let boxes = gpu.zeros("wilor.crop boxes", &[batch, preprocess::BOX_WORDS])?;
                 let (iv, bv) = (p.external(&img), p.external(&boxes));
-                preprocess::crop_boxes_normalize(&mut p, &d, iv, bv, x)?;
+                preprocess::crop_boxes_antialias(&mut p, &d, iv, bv, x)?;
                 Some((img, boxes, d))
             }
         };
@@ -688,11 +688,13 @@ impl HandCrop {
         )
     }
 
-    /// The crop as one item of `kernels::preprocess::crop_boxes_normalize` (the unmirrored
+    /// The crop as one item of `kernels::preprocess::crop_boxes_antialias` (the unmirrored
     /// frame `image` of the batch, `out × out`): a right hand's box as in [`crop_desc`]; a left
     /// hand's with `mirror` — the kernel mirrors the output columns about `(out − 1)/2`, while
     /// WiLoR mirrors the frame and keeps its crop centre at column `out/2`, so the box moves by
     /// one output pixel (`size/out` source pixels) to the right to give WiLoR's crop exactly.
+    /// `blur_sigma` is WiLoR's anti-aliasing σ ([`HandCrop::antialias_sigma`], 0 when it does
+    /// not blur), applied by `crop_boxes_antialias`.
     ///
     /// [`crop_desc`]: HandCrop::crop_desc
     pub fn box_crop(&self, image: usize, out: usize) -> BoxCrop {
@@ -712,6 +714,7 @@ impl HandCrop {
                 self.size as f32,
             ]),
             mirror: !self.right,
+            blur_sigma: self.antialias_sigma(out).unwrap_or(0.0) as f32,
         }
     }
 
@@ -742,10 +745,10 @@ pub struct FrameHand {
     pub keypoints_3d: Vec<f32>,
     /// Keypoints projected into the frame (pixels), principal point at the frame's centre.
     pub keypoints_2d: Vec<f32>,
-    /// WiLoR blurs the whole frame with this σ before a crop this large (`skimage` gaussian,
-    /// see [`HandCrop::antialias_sigma`]); hopgpu does **not** yet, so such a crop differs
-    /// from WiLoR's by the blur. `None`: WiLoR does not blur either.
-    pub antialias_sigma_omitted: Option<f64>,
+    /// The σ (source pixels) of the anti-aliasing blur applied before this crop, as WiLoR
+    /// blurs the whole frame before a crop this large (`skimage` gaussian, see
+    /// [`HandCrop::antialias_sigma`]); `None`: no blur.
+    pub antialias_sigma: Option<f64>,
     /// MANO parameters for this side's MANO model, axis-angle: WiLoR's rotations (right hand),
     /// mirrored (`(x, y, z) → (x, −y, −z)` per joint) for a left hand; translation
     /// `cam_t_full`; flat hand mean.
@@ -807,7 +810,7 @@ pub fn to_frame(
         .collect();
     let t32 = t.map(|x| x as f32);
     Ok(FrameHand {
-        antialias_sigma_omitted: crop.antialias_sigma(config.image_size),
+        antialias_sigma: crop.antialias_sigma(config.image_size),
         side: if crop.right { Side::Right } else { Side::Left },
         pred_cam,
         cam_t_full: t32,
@@ -900,7 +903,7 @@ pub fn random_store(config: &WilorModelConfig, seed: u64) -> Result<WeightStore>
 }
 
 /// WiLoR on hands of one frame with a [`WilorModel::plan_frame`] plan of `crops.len()`:
-/// the crops (the batched `crop_boxes_normalize`, left hands mirrored) and the model in one
+/// the crops (the batched `crop_boxes_antialias`: left hands mirrored, large crops blurred first as WiLoR does) and the model in one
 /// submit, then the demo's conventions per hand.
 pub fn estimate(
     gpu: &Gpu,

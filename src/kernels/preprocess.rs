@@ -271,6 +271,11 @@ const BOX_SPEC: KernelSpec = KernelSpec {
     ],
 };
 
+const BOX_BLUR_SPEC: KernelSpec = KernelSpec {
+    entry: "crop_boxes_antialias",
+    ..BOX_SPEC
+};
+
 /// Words per row of a box table ([`pack_boxes`]).
 pub const BOX_WORDS: usize = 12;
 
@@ -285,6 +290,18 @@ pub struct BoxCrop {
     /// Mirror the crop horizontally (output column ox shows what column out_w − 1 − ox
     /// would): WiLoR's and HOPformer's left-hand crops.
     pub mirror: bool,
+    /// Gaussian blur σ (source pixels) applied to the image before this crop, read by
+    /// [`crop_boxes_antialias`] only (0: none; at most [`MAX_BLUR_SIGMA`]).
+    pub blur_sigma: f32,
+}
+
+/// The largest blur σ a box may ask for (radius 64 px: the kernel's loops stay far below
+/// lavapipe's 65,535-iteration limit).
+pub const MAX_BLUR_SIGMA: f32 = 16.0;
+
+/// scipy's `gaussian_filter` radius for `sigma` at truncate 4: ⌊4σ + 0.5⌋.
+pub fn blur_radius(sigma: f32) -> usize {
+    (4.0 * sigma as f64 + 0.5).floor() as usize
 }
 
 /// What [`crop_boxes_normalize`] is compiled for; the boxes themselves are a runtime tensor.
@@ -382,6 +399,12 @@ pub fn pack_boxes(d: &BoxCropDesc, crops: &[BoxCrop]) -> Result<Vec<f32>> {
             )));
         }
         let mut row = [0u32; BOX_WORDS];
+        if !(c.blur_sigma.is_finite() && (0.0..=MAX_BLUR_SIGMA).contains(&c.blur_sigma)) {
+            return Err(Error::Invalid(format!(
+                "crop {k}: blur σ {} must lie in [0, {MAX_BLUR_SIGMA}] pixels",
+                c.blur_sigma
+            )));
+        }
         if let Some(r) = c.rect {
             d.single(r)
                 .validate()
@@ -399,8 +422,8 @@ pub fn pack_boxes(d: &BoxCropDesc, crops: &[BoxCrop]) -> Result<Vec<f32>> {
                 ay.s_lo.to_bits(),
                 2 | c.mirror as u32,
                 c.image as u32,
-                0,
-                0,
+                c.blur_sigma.to_bits(),
+                blur_radius(c.blur_sigma) as u32,
             ];
         }
         w.extend(row.iter().map(|&x| f32::from_bits(x)));
@@ -419,6 +442,31 @@ pub fn crop_boxes_normalize(
     images: Value,
     boxes: Value,
     out: Value,
+) -> Result<()> {
+    crop_boxes(plan, d, images, boxes, out, &BOX_SPEC)
+}
+
+/// [`crop_boxes_normalize`] of each item's image blurred first with its box's `blur_sigma`
+/// (WiLoR's anti-aliasing before large crops: skimage's `gaussian` = scipy's
+/// `gaussian_filter`, mode 'nearest', truncate 4, per channel). Only the taps the crop reads
+/// are blurred; σ = 0 is the plain crop (up to rounding).
+pub fn crop_boxes_antialias(
+    plan: &mut PlanBuilder,
+    d: &BoxCropDesc,
+    images: Value,
+    boxes: Value,
+    out: Value,
+) -> Result<()> {
+    crop_boxes(plan, d, images, boxes, out, &BOX_BLUR_SPEC)
+}
+
+fn crop_boxes(
+    plan: &mut PlanBuilder,
+    d: &BoxCropDesc,
+    images: Value,
+    boxes: Value,
+    out: Value,
+    spec: &KernelSpec,
 ) -> Result<()> {
     d.validate()?;
     for (v, what) in [(images, "packed images"), (boxes, "crop boxes")] {
@@ -479,7 +527,7 @@ pub fn crop_boxes_normalize(
         0,
     ]);
     let g = grid(plan, n * d.items, 256)?;
-    plan.dispatch(&BOX_SPEC, &[], &p, &[out, images, boxes], g)
+    plan.dispatch(spec, &[], &p, &[out, images, boxes], g)
 }
 
 /// Packs interleaved RGB8 bytes (row-major, `R G B R G B ...`) into the kernel's words: one u32
@@ -534,14 +582,105 @@ pub mod cpu {
     /// → [1, 3, out_h, out_w] channels-first. Taps outside the image (or past the end of a short
     /// `rgb`) read 0. `d` is assumed valid ([`CropDesc::validate`]).
     pub fn crop_resize_normalize(d: &CropDesc, rgb: &[u8]) -> Vec<f32> {
+        sample(d, &|x, y, c| {
+            let i = (y * d.width + x) * 3 + c;
+            rgb.get(i).copied().unwrap_or(0) as f64
+        })
+    }
+
+    /// scipy's `gaussian_filter1d` weights for `sigma` (truncate 4), normalised, index
+    /// `d + r` for offset d in −r..=r.
+    pub fn gaussian_weights(sigma: f64) -> Vec<f64> {
+        let r = super::blur_radius(sigma as f32) as i64;
+        if r == 0 {
+            return vec![1.0];
+        }
+        let w: Vec<f64> = (-r..=r)
+            .map(|d| (-0.5 * (d as f64 / sigma).powi(2)).exp())
+            .collect();
+        let s: f64 = w.iter().sum();
+        w.iter().map(|x| x / s).collect()
+    }
+
+    /// The image `rgb` (interleaved RGB8, `width × height`) blurred per channel as scipy's
+    /// `gaussian_filter(mode="nearest", truncate=4)` with σ on both image axes: f64,
+    /// interleaved.
+    pub fn gaussian_blur(rgb: &[u8], width: usize, height: usize, sigma: f64) -> Vec<f64> {
+        let w = gaussian_weights(sigma);
+        let r = (w.len() / 2) as i64;
+        let px = |x: i64, y: i64, c: usize| -> f64 {
+            let x = x.clamp(0, width as i64 - 1) as usize;
+            let y = y.clamp(0, height as i64 - 1) as usize;
+            rgb.get((y * width + x) * 3 + c).copied().unwrap_or(0) as f64
+        };
+        let mut rows = vec![0.0; width * height * 3];
+        for y in 0..height as i64 {
+            for x in 0..width as i64 {
+                for c in 0..3 {
+                    rows[(y as usize * width + x as usize) * 3 + c] = (-r..=r)
+                        .map(|d| w[(d + r) as usize] * px(x + d, y, c))
+                        .sum();
+                }
+            }
+        }
+        let mut out = vec![0.0; width * height * 3];
+        for y in 0..height as i64 {
+            for x in 0..width as usize {
+                for c in 0..3 {
+                    out[(y as usize * width + x) * 3 + c] = (-r..=r)
+                        .map(|d| {
+                            let yy = (y + d).clamp(0, height as i64 - 1) as usize;
+                            w[(d + r) as usize] * rows[(yy * width + x) * 3 + c]
+                        })
+                        .sum();
+                }
+            }
+        }
+        out
+    }
+
+    /// Twin of [`super::crop_boxes_antialias`]: each item's image blurred whole
+    /// ([`gaussian_blur`]), then cropped as [`crop_resize_normalize`] (taps outside the image
+    /// read 0), mirrored or zero as in [`crop_boxes_normalize`].
+    pub fn crop_boxes_antialias(
+        d: &super::BoxCropDesc,
+        images: &[u8],
+        crops: &[super::BoxCrop],
+    ) -> Vec<f32> {
+        let bytes = d.width * d.height * 3;
+        let n = d.out_h * d.out_w;
+        let mut out = Vec::with_capacity(crops.len() * 3 * n);
+        for c in crops {
+            let Some(r) = c.rect else {
+                out.extend(std::iter::repeat_n(0.0, 3 * n));
+                continue;
+            };
+            let img = images.get(c.image * bytes..).unwrap_or(&[]);
+            let img = &img[..bytes.min(img.len())];
+            let blurred = gaussian_blur(img, d.width, d.height, c.blur_sigma as f64);
+            let x = sample(&d.single(r), &|x, y, ch| {
+                blurred[(y * d.width + x) * 3 + ch]
+            });
+            if c.mirror {
+                for row in x.chunks_exact(d.out_w) {
+                    out.extend(row.iter().rev());
+                }
+            } else {
+                out.extend(x);
+            }
+        }
+        out
+    }
+
+    /// Bilinear crop → normalise of the image whose in-image pixels `pixel(x, y, c)` gives.
+    fn sample(d: &CropDesc, pixel: &dyn Fn(usize, usize, usize) -> f64) -> Vec<f32> {
         let n = d.out_h * d.out_w;
         let mut out = vec![0.0; 3 * n];
         let px = |x: i64, y: i64, c: usize| -> f64 {
             if x < 0 || y < 0 || x >= d.width as i64 || y >= d.height as i64 {
                 return 0.0;
             }
-            let i = (y as usize * d.width + x as usize) * 3 + c;
-            rgb.get(i).copied().unwrap_or(0) as f64
+            pixel(x as usize, y as usize, c)
         };
         for oy in 0..d.out_h {
             let sy = d.y0 as f64 + (oy as f64 + 0.5) * d.crop_h as f64 / d.out_h as f64 - 0.5;
