@@ -625,7 +625,7 @@ pub mod cpu {
         }
         let mut out = vec![0.0; width * height * 3];
         for y in 0..height as i64 {
-            for x in 0..width as usize {
+            for x in 0..width {
                 for c in 0..3 {
                     out[(y as usize * width + x) * 3 + c] = (-r..=r)
                         .map(|d| {
