@@ -37,7 +37,11 @@ placed in the frame's camera (focal 5000/256 · max(W, H), principal point at th
   --mano     the right MANO model (file, or MANO's models/ folder; weights-format/MANO.md);
              default: the synthetic stand-in hand (named as such in the outputs)
   --rescale  box rescale factor (demo.py's default 2.0)
-  --out      output directory (default out/wilor)";
+  --out      output directory (default out/wilor)
+  --into-sample DIR  also make DIR/sample.json (hopgpu's fit sample) take this hand: its
+             `camera` and `hand` entries are replaced by WiLoR's (the mesh copied to
+             DIR/wilor_hand.obj, the MANO parameters with it; the file before as
+             sample.json.before-wilor), so that `fit --sample DIR` starts from WiLoR";
 
 struct Args {
     image: PathBuf,
@@ -49,6 +53,7 @@ struct Args {
     mano: Option<PathBuf>,
     rescale: f64,
     out: PathBuf,
+    into_sample: Option<PathBuf>,
 }
 
 fn parse() -> Result<Option<Args>, String> {
@@ -60,6 +65,7 @@ fn parse() -> Result<Option<Args>, String> {
         side: Side::Right,
         weights: None,
         map: None,
+        into_sample: None,
         config: None,
         mano: None,
         rescale: DEMO_RESCALE,
@@ -101,6 +107,7 @@ fn parse() -> Result<Option<Args>, String> {
                 a.rescale = v.parse().map_err(|e| format!("--rescale {v}: {e}"))?;
             }
             "--out" => a.out = PathBuf::from(value()?),
+            "--into-sample" => a.into_sample = Some(PathBuf::from(value()?)),
             other => return Err(format!("unknown argument `{other}` (see --help)")),
         }
     }
@@ -129,6 +136,41 @@ fn config(name: Option<&str>, default: WilorModelConfig) -> hopgpu::Result<Wilor
 fn open_weights(p: &std::path::Path, map: &str) -> hopgpu::Result<hopgpu::nn::WeightStore> {
     let map = hopgpu::nn::NameMap::resolve(map)?;
     map.map_file(p)?.into_store()
+}
+
+/// Replaces the `camera` and `hand` entries of `dir/sample.json` with WiLoR's (`init`), the
+/// mesh copied beside it; the previous file is kept as `sample.json.before-wilor`. The result
+/// is checked by loading it as `fit` does.
+fn into_sample(
+    dir: &std::path::Path,
+    mesh: &std::path::Path,
+    init: &serde_json::Value,
+) -> hopgpu::Result<()> {
+    let path = dir.join("sample.json");
+    let text = hopgpu::io::read_text(&path, hopgpu::io::MAX_JSON_FILE_BYTES)?;
+    let mut j: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        hopgpu::Error::format(path.display().to_string(), format!("sample JSON: {e}"))
+    })?;
+    let obj = j.as_object_mut().ok_or_else(|| {
+        hopgpu::Error::format(path.display().to_string(), "sample JSON is not an object")
+    })?;
+    obj.insert("camera".into(), init["camera"].clone());
+    let mut hand = init["hand"].clone();
+    hand["mesh"] = "wilor_hand.obj".into();
+    obj.insert("hand".into(), hand);
+    let copy = dir.join("wilor_hand.obj");
+    std::fs::copy(mesh, &copy).map_err(|e| hopgpu::Error::io(&copy, e))?;
+    let backup = dir.join("sample.json.before-wilor");
+    std::fs::write(&backup, &text).map_err(|e| hopgpu::Error::io(&backup, e))?;
+    let out =
+        serde_json::to_string_pretty(&j).map_err(|e| hopgpu::Error::Invalid(e.to_string()))?;
+    std::fs::write(&path, out).map_err(|e| hopgpu::Error::io(&path, e))?;
+    if let Err(e) = hopgpu::fit::Sample::load(dir) {
+        // Leave the sample as it was: the user's file is not left broken.
+        std::fs::write(&path, &text).map_err(|e| hopgpu::Error::io(&path, e))?;
+        return Err(e);
+    }
+    Ok(())
 }
 
 fn run(a: &Args) -> hopgpu::Result<()> {
@@ -224,6 +266,13 @@ fn run(a: &Args) -> hopgpu::Result<()> {
         let text =
             serde_json::to_string_pretty(v).map_err(|e| hopgpu::Error::Invalid(e.to_string()))?;
         std::fs::write(&p, text).map_err(|e| hopgpu::Error::io(&p, e))?;
+    }
+    if let Some(dir) = &a.into_sample {
+        into_sample(dir, &a.out.join("hand.obj"), &init)?;
+        eprintln!(
+            "[wilor] {}/sample.json now starts from this hand (camera and hand replaced; the old file is sample.json.before-wilor)",
+            dir.display()
+        );
     }
     eprintln!(
         "[wilor] {side} hand: cam_t_full {:?}, outputs in {}",
