@@ -93,25 +93,17 @@ fn pixel_of(base: u32, x: i32, y: i32) -> u32 {
     return img[base + u32(y) * bp.w + u32(x)];
 }
 
-@compute @workgroup_size(256)
-fn crop_boxes_normalize(@builtin(workgroup_id) wg: vec3<u32>,
-                        @builtin(num_workgroups) nwg: vec3<u32>,
-                        @builtin(local_invocation_index) lid: u32) {
-    let g = (wg.y * nwg.x + wg.x) * 256u + lid;
-    if (g >= bp.n * bp.items) { return; }
+// One output pixel of a box-table crop: which item and pixel, where its values go, the image
+// it reads and its two bilinear taps (the column mirrored for a mirrored item).
+struct BoxPixel { valid: bool, b: u32, o0: u32, base: u32, tx: Tap, ty: Tap }
+
+fn box_pixel(g: u32) -> BoxPixel {
     let k = g / bp.n;
     let i = g % bp.n;
     let b = k * 12u;
     let flags = boxes[b + 8u];
     let o0 = k * 3u * bp.n + i;
-    if ((flags & 2u) == 0u) {
-        out[o0] = 0.0;
-        out[o0 + bp.n] = 0.0;
-        out[o0 + 2u * bp.n] = 0.0;
-        return;
-    }
-    let image = min(boxes[b + 9u], bp.images - 1u);
-    let base = image * bp.w * bp.h;
+    let base = min(boxes[b + 9u], bp.images - 1u) * bp.w * bp.h;
     var ox = i % bp.out_w;
     if ((flags & 1u) != 0u) { ox = bp.out_w - 1u - ox; }
     let oy = i / bp.out_w;
@@ -119,15 +111,36 @@ fn crop_boxes_normalize(@builtin(workgroup_id) wg: vec3<u32>,
                  bitcast<f32>(boxes[b + 4u]), bitcast<f32>(boxes[b + 5u]));
     let ty = tap(oy, bitcast<i32>(boxes[b + 1u]), bitcast<f32>(boxes[b + 3u]),
                  bitcast<f32>(boxes[b + 6u]), bitcast<f32>(boxes[b + 7u]));
+    return BoxPixel((flags & 2u) != 0u, b, o0, base, tx, ty);
+}
+
+// Writes the normalised RGB value `v` (0–255) of a box pixel, or zeros for an item without a box.
+fn write_box_pixel(px: BoxPixel, v: vec3<f32>) {
+    var o = vec3<f32>(0.0);
+    if (px.valid) {
+        let mean = vec3<f32>(bp.mean_r, bp.mean_g, bp.mean_b);
+        let sd = vec3<f32>(bp.std_r, bp.std_g, bp.std_b);
+        o = (v / 255.0 - mean) / sd;
+    }
+    out[px.o0] = o.x;
+    out[px.o0 + bp.n] = o.y;
+    out[px.o0 + 2u * bp.n] = o.z;
+}
+
+@compute @workgroup_size(256)
+fn crop_boxes_normalize(@builtin(workgroup_id) wg: vec3<u32>,
+                        @builtin(num_workgroups) nwg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let g = (wg.y * nwg.x + wg.x) * 256u + lid;
+    if (g >= bp.n * bp.items) { return; }
+    let px = box_pixel(g);
+    if (!px.valid) { write_box_pixel(px, vec3<f32>(0.0)); return; }
+    let base = px.base;
+    let tx = px.tx;
+    let ty = px.ty;
     let top = mix(rgb(pixel_of(base, tx.i, ty.i)), rgb(pixel_of(base, tx.i + 1, ty.i)), tx.t);
     let bot = mix(rgb(pixel_of(base, tx.i, ty.i + 1)), rgb(pixel_of(base, tx.i + 1, ty.i + 1)), tx.t);
-    let v = mix(top, bot, ty.t);
-    let mean = vec3<f32>(bp.mean_r, bp.mean_g, bp.mean_b);
-    let sd = vec3<f32>(bp.std_r, bp.std_g, bp.std_b);
-    let o = (v / 255.0 - mean) / sd;
-    out[o0] = o.x;
-    out[o0 + bp.n] = o.y;
-    out[o0 + 2u * bp.n] = o.z;
+    write_box_pixel(px, mix(top, bot, ty.t));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -151,26 +164,12 @@ fn crop_boxes_antialias(@builtin(workgroup_id) wg: vec3<u32>,
                         @builtin(local_invocation_index) lid: u32) {
     let g = (wg.y * nwg.x + wg.x) * 256u + lid;
     if (g >= bp.n * bp.items) { return; }
-    let k = g / bp.n;
-    let i = g % bp.n;
-    let b = k * 12u;
-    let flags = boxes[b + 8u];
-    let o0 = k * 3u * bp.n + i;
-    if ((flags & 2u) == 0u) {
-        out[o0] = 0.0;
-        out[o0 + bp.n] = 0.0;
-        out[o0 + 2u * bp.n] = 0.0;
-        return;
-    }
-    let image = min(boxes[b + 9u], bp.images - 1u);
-    let base = image * bp.w * bp.h;
-    var ox = i % bp.out_w;
-    if ((flags & 1u) != 0u) { ox = bp.out_w - 1u - ox; }
-    let oy = i / bp.out_w;
-    let tx = tap(ox, bitcast<i32>(boxes[b]), bitcast<f32>(boxes[b + 2u]),
-                 bitcast<f32>(boxes[b + 4u]), bitcast<f32>(boxes[b + 5u]));
-    let ty = tap(oy, bitcast<i32>(boxes[b + 1u]), bitcast<f32>(boxes[b + 3u]),
-                 bitcast<f32>(boxes[b + 6u]), bitcast<f32>(boxes[b + 7u]));
+    let px = box_pixel(g);
+    if (!px.valid) { write_box_pixel(px, vec3<f32>(0.0)); return; }
+    let b = px.b;
+    let base = px.base;
+    let tx = px.tx;
+    let ty = px.ty;
     let sigma = bitcast<f32>(boxes[b + 10u]);
     let r = i32(boxes[b + 11u]);
     // Normalisation of the truncated kernel (r = 0: the identity).
@@ -208,10 +207,5 @@ fn crop_boxes_antialias(@builtin(workgroup_id) wg: vec3<u32>,
         }
         acc += v * racc;
     }
-    let mean = vec3<f32>(bp.mean_r, bp.mean_g, bp.mean_b);
-    let sd = vec3<f32>(bp.std_r, bp.std_g, bp.std_b);
-    let o = (acc / 255.0 - mean) / sd;
-    out[o0] = o.x;
-    out[o0 + bp.n] = o.y;
-    out[o0 + 2u * bp.n] = o.z;
+    write_box_pixel(px, acc);
 }
