@@ -7,6 +7,7 @@ mod common;
 mod gen_linear;
 
 mod activation;
+mod activation_backward;
 mod attention;
 mod camera;
 mod collision;
@@ -22,6 +23,7 @@ mod hopformer;
 mod layernorm;
 mod layout;
 mod linear;
+mod linear_backward;
 mod mano;
 mod mano_backward;
 mod mask_loss;

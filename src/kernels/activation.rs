@@ -127,7 +127,9 @@ pub mod cpu {
         }
     }
 
-    fn apply(act: Activation, v: f64) -> f64 {
+    /// `act(v)` in f64 (the definition the f32 twins round; backward twins are checked
+    /// against its central differences).
+    pub fn apply(act: Activation, v: f64) -> f64 {
         match act {
             Activation::Gelu => 0.5 * v * (1.0 + erf(v / std::f64::consts::SQRT_2)),
             Activation::Relu => v.max(0.0),

@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid_1d, PlanBuilder, Value};
 
 pub mod activation;
+pub mod activation_backward;
 pub mod attention;
 pub mod camera;
 pub mod collision;
@@ -19,6 +20,7 @@ pub mod elementwise;
 pub mod layernorm;
 pub mod layout;
 pub mod linear;
+pub mod linear_backward;
 pub mod mano;
 pub mod mano_backward;
 pub mod mask_loss;
@@ -49,6 +51,7 @@ pub const GENERATED: &[&str] = &["linear", "linear_subgroup"];
 /// name ends in `_subgroup` use subgroup operations (validate them with that capability).
 pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
+    ("activation_backward", activation_backward::SOURCE),
     ("attention", attention::SOURCE),
     ("camera", camera::SOURCE),
     ("collision", collision::SOURCE),
@@ -59,6 +62,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("layout", layout::SOURCE),
     ("linear", linear::SOURCE),
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
+    ("linear_backward", linear_backward::SOURCE),
     ("mano", mano::SOURCE),
     ("mano_backward", mano_backward::SOURCE),
     ("mask_loss", mask_loss::SOURCE),
