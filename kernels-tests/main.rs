@@ -20,6 +20,7 @@ mod golden;
 mod hand;
 mod hopformer;
 mod layernorm;
+mod layernorm_backward;
 mod layout;
 mod linear;
 mod mano;

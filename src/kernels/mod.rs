@@ -17,6 +17,7 @@ pub mod contact;
 pub mod conv_transpose;
 pub mod elementwise;
 pub mod layernorm;
+pub mod layernorm_backward;
 pub mod layout;
 pub mod linear;
 pub mod mano;
@@ -56,6 +57,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("conv_transpose", conv_transpose::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
+    ("layernorm_backward", layernorm_backward::SOURCE),
     ("layout", layout::SOURCE),
     ("linear", linear::SOURCE),
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
