@@ -48,6 +48,7 @@ mod shaders;
 mod soft;
 mod soft_bin;
 mod softmax;
+mod softmax_backward;
 mod subdivide;
 mod torch_ckpt;
 mod vertex_sample;

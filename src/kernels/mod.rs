@@ -39,6 +39,7 @@ pub mod soft_bin;
 pub mod soft_common;
 pub mod soft_grad;
 pub mod softmax;
+pub mod softmax_backward;
 pub mod subdivide;
 pub mod vertex_sample;
 
@@ -80,6 +81,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("soft_common", soft_common::COMMON_SOURCE),
     ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
+    ("softmax_backward", softmax_backward::SOURCE),
     ("subdivide", subdivide::SOURCE),
     ("vertex_sample", vertex_sample::SOURCE),
 ];
