@@ -8,6 +8,7 @@ mod gen_linear;
 
 mod activation;
 mod attention;
+mod attention_backward;
 mod camera;
 mod collision;
 mod contact;

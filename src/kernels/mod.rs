@@ -11,6 +11,7 @@ use crate::gpu::{grid_1d, PlanBuilder, Value};
 
 pub mod activation;
 pub mod attention;
+pub mod attention_backward;
 pub mod camera;
 pub mod collision;
 pub mod contact;
@@ -52,6 +53,7 @@ pub const GENERATED: &[&str] = &["linear", "linear_subgroup"];
 pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
     ("attention", attention::SOURCE),
+    ("attention_backward", attention_backward::SOURCE),
     ("camera", camera::SOURCE),
     ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
