@@ -12,12 +12,14 @@ use crate::gpu::{grid_1d, PlanBuilder, Value};
 pub mod activation;
 pub mod activation_backward;
 pub mod attention;
+pub mod attention_backward;
 pub mod camera;
 pub mod collision;
 pub mod contact;
 pub mod conv_transpose;
 pub mod elementwise;
 pub mod layernorm;
+pub mod layernorm_backward;
 pub mod layout;
 pub mod linear;
 pub mod linear_backward;
@@ -40,6 +42,7 @@ pub mod soft_bin;
 pub mod soft_common;
 pub mod soft_grad;
 pub mod softmax;
+pub mod softmax_backward;
 pub mod subdivide;
 pub mod vertex_sample;
 
@@ -53,12 +56,14 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("activation", activation::SOURCE),
     ("activation_backward", activation_backward::SOURCE),
     ("attention", attention::SOURCE),
+    ("attention_backward", attention_backward::SOURCE),
     ("camera", camera::SOURCE),
     ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
     ("conv_transpose", conv_transpose::SOURCE),
     ("elementwise", elementwise::SOURCE),
     ("layernorm", layernorm::SOURCE),
+    ("layernorm_backward", layernorm_backward::SOURCE),
     ("layout", layout::SOURCE),
     ("linear", linear::SOURCE),
     ("linear_subgroup", linear::SUBGROUP_SOURCE),
@@ -82,6 +87,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("soft_common", soft_common::COMMON_SOURCE),
     ("soft_grad", soft_grad::SOURCE),
     ("softmax", softmax::SOURCE),
+    ("softmax_backward", softmax_backward::SOURCE),
     ("subdivide", subdivide::SOURCE),
     ("vertex_sample", vertex_sample::SOURCE),
 ];
