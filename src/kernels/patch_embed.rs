@@ -206,7 +206,7 @@ pub mod cpu {
     #[allow(clippy::too_many_arguments)]
     /// Direct convolution with stride = kernel = `p` and zero padding `pad` (not via im2col, so
     /// it checks it): `weight` [d, c, p, p] → [b, gh·gw, d]. Padding is handled by bounds on
-    /// the source pixel, not by building a padded image.
+    /// the source pixel, not by building a padded image. [`patch_embed_f64`] rounded.
     pub fn patch_embed(
         image: &[f32],
         b: usize,
@@ -218,6 +218,28 @@ pub mod cpu {
         weight: &[f32],
         bias: Option<&[f32]>,
     ) -> Vec<f32> {
+        let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let bias = bias.map(f);
+        patch_embed_f64(&f(image), b, c, h, w, p, pad, &f(weight), bias.as_deref())
+            .into_iter()
+            .map(|x| x as f32)
+            .collect()
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    /// [`patch_embed`] in f64 throughout (the reference for the backward's central
+    /// differences).
+    pub fn patch_embed_f64(
+        image: &[f64],
+        b: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        p: usize,
+        pad: usize,
+        weight: &[f64],
+        bias: Option<&[f64]>,
+    ) -> Vec<f64> {
         let d = weight.len() / (c * p * p);
         let (gh, gw) = super::grid_size_padded(h, w, p, pad);
         let mut out = vec![0.0; b * gh * gw * d];
@@ -225,7 +247,7 @@ pub mod cpu {
             for py in 0..gh {
                 for px in 0..gw {
                     for o in 0..d {
-                        let mut acc = bias.map_or(0.0, |bv| bv[o] as f64);
+                        let mut acc = bias.map_or(0.0, |bv| bv[o]);
                         for ci in 0..c {
                             for ky in 0..p {
                                 // Source row in image coordinates (signed: padding is negative).
@@ -240,12 +262,11 @@ pub mod cpu {
                                     }
                                     let v =
                                         image[((bi * c + ci) * h + y as usize) * w + x as usize];
-                                    acc +=
-                                        v as f64 * weight[((o * c + ci) * p + ky) * p + kx] as f64;
+                                    acc += v * weight[((o * c + ci) * p + ky) * p + kx];
                                 }
                             }
                         }
-                        out[((bi * gh + py) * gw + px) * d + o] = acc as f32;
+                        out[((bi * gh + py) * gw + px) * d + o] = acc;
                     }
                 }
             }

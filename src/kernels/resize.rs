@@ -150,8 +150,15 @@ pub mod cpu {
         )
     }
 
-    /// Bicubic resize of `src` [h_in, w_in, C] (either path, per `d.antialias`).
+    /// Bicubic resize of `src` [h_in, w_in, C] (either path, per `d.antialias`):
+    /// [`bicubic_f64`] rounded.
     pub fn bicubic(d: &ResizeDesc, src: &[f32]) -> Vec<f32> {
+        let src: Vec<f64> = src.iter().map(|&x| x as f64).collect();
+        bicubic_f64(d, &src).into_iter().map(|x| x as f32).collect()
+    }
+
+    /// [`bicubic`] in f64 throughout (the reference for the backward's central differences).
+    pub fn bicubic_f64(d: &ResizeDesc, src: &[f64]) -> Vec<f64> {
         if d.antialias {
             let mut out = vec![0.0; d.h_out * d.w_out * d.channels];
             for oy in 0..d.h_out {
@@ -162,12 +169,11 @@ pub mod cpu {
                         let mut acc = 0.0;
                         for (a, wya) in wy.iter().enumerate() {
                             for (b, wxb) in wx.iter().enumerate() {
-                                acc += wya
-                                    * wxb
-                                    * src[((y0 + a) * d.w_in + x0 + b) * d.channels + c] as f64;
+                                acc +=
+                                    wya * wxb * src[((y0 + a) * d.w_in + x0 + b) * d.channels + c];
                             }
                         }
-                        out[(oy * d.w_out + ox) * d.channels + c] = acc as f32;
+                        out[(oy * d.w_out + ox) * d.channels + c] = acc;
                     }
                 }
             }
@@ -184,10 +190,10 @@ pub mod cpu {
                         let yy = (iy - 1 + a as i64).clamp(0, d.h_in as i64 - 1) as usize;
                         for (b, wxb) in wx.iter().enumerate() {
                             let xx = (ix - 1 + b as i64).clamp(0, d.w_in as i64 - 1) as usize;
-                            acc += wya * wxb * src[(yy * d.w_in + xx) * d.channels + c] as f64;
+                            acc += wya * wxb * src[(yy * d.w_in + xx) * d.channels + c];
                         }
                     }
-                    out[(oy * d.w_out + ox) * d.channels + c] = acc as f32;
+                    out[(oy * d.w_out + ox) * d.channels + c] = acc;
                 }
             }
         }
