@@ -32,6 +32,7 @@ mod object;
 mod object_pose;
 mod optim;
 mod patch_embed;
+mod patch_embed_backward;
 mod pickle;
 mod plan;
 mod ply;

@@ -26,6 +26,7 @@ pub mod matmul;
 pub mod object_pose;
 pub mod optim;
 pub mod patch_embed;
+pub mod patch_embed_backward;
 pub mod preprocess;
 pub mod prior;
 pub mod resize;
@@ -66,6 +67,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("object_pose", object_pose::SOURCE),
     ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
+    ("patch_embed_backward", patch_embed_backward::SOURCE),
     ("preprocess", preprocess::SOURCE),
     ("prior", prior::SOURCE),
     ("resize", resize::SOURCE),
