@@ -40,6 +40,7 @@ mod preprocess;
 mod prior;
 mod protocol;
 mod resize;
+mod resize_backward;
 mod rigid;
 mod rotations;
 mod sdf;

@@ -30,6 +30,7 @@ pub mod patch_embed_backward;
 pub mod preprocess;
 pub mod prior;
 pub mod resize;
+pub mod resize_backward;
 pub mod rigid;
 pub mod rotations;
 pub mod sdf;
@@ -71,6 +72,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("preprocess", preprocess::SOURCE),
     ("prior", prior::SOURCE),
     ("resize", resize::SOURCE),
+    ("resize_backward", resize_backward::SOURCE),
     ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
