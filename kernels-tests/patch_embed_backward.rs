@@ -198,6 +198,22 @@ fn bad_shapes_are_errors_naming_the_tensor() {
         pb::patch_embed_backward(pl, t, i, w, 14, 0, grads)
     });
     assert!(e.contains("pe_weight_bad"), "{e}");
+    // A weight whose D is not the token gradient's, even when only ∂W is asked for.
+    let tw_d = upload("pe_weight_d9", &[9, 3, 14, 14], &vec![0.0; 9 * 3 * 196]);
+    let e = err(&|pl| {
+        let (t, i, w) = (
+            pl.external(&good_tokens),
+            pl.external(&ti),
+            pl.external(&tw_d),
+        );
+        let o = pl.external(&dw);
+        let grads = PatchEmbedGrads {
+            weight: Some(o),
+            ..Default::default()
+        };
+        pb::patch_embed_backward(pl, t, i, w, 14, 0, grads)
+    });
+    assert!(e.contains("pe_weight_d9"), "{e}");
     // An image smaller than one padded patch.
     let tiny = upload("pe_tiny", &[1, 1, 2, 2], &[0.0; 4]);
     let e = err(&|pl| {

@@ -263,16 +263,19 @@ pub fn patch_embed_backward(
 ) -> Result<()> {
     let ws = plan.shape(weight).to_vec();
     let s = plan.shape(image).to_vec();
-    let ok = match ws.len() {
-        4 => s.len() == 4 && ws[1] == s[1] && ws[2] == patch && ws[3] == patch,
-        2 => s.len() == 4 && ws[1] == s[1] * patch * patch,
-        _ => false,
-    };
+    let dim = plan.shape(d_tokens).last().copied();
+    let ok = dim == ws.first().copied()
+        && match ws.len() {
+            4 => s.len() == 4 && ws[1] == s[1] && ws[2] == patch && ws[3] == patch,
+            2 => s.len() == 4 && ws[1] == s[1] * patch * patch,
+            _ => false,
+        };
     if !ok {
         return Err(Error::shape(
             format!("patch embedding weight `{}`", plan.name(weight)),
             format!(
-                "[D, {}, {patch}, {patch}]",
+                "[{}, {}, {patch}, {patch}] (D from the token gradient)",
+                dim.map_or("D".to_string(), |d| d.to_string()),
                 s.get(1).map_or("C".to_string(), |c| c.to_string())
             ),
             format!("{ws:?}"),
