@@ -30,9 +30,11 @@ pub mod matmul;
 pub mod object_pose;
 pub mod optim;
 pub mod patch_embed;
+pub mod patch_embed_backward;
 pub mod preprocess;
 pub mod prior;
 pub mod resize;
+pub mod resize_backward;
 pub mod rigid;
 pub mod rotations;
 pub mod sdf;
@@ -75,9 +77,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("object_pose", object_pose::SOURCE),
     ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
+    ("patch_embed_backward", patch_embed_backward::SOURCE),
     ("preprocess", preprocess::SOURCE),
     ("prior", prior::SOURCE),
     ("resize", resize::SOURCE),
+    ("resize_backward", resize_backward::SOURCE),
     ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
     ("sdf", sdf::SOURCE),
