@@ -329,10 +329,19 @@ fn three_groups(p: usize) -> Vec<ParamGroup> {
 
 /// θ, moments and the step after `submits` runs of a plan of `k` AdamW steps on the loss
 /// ½‖θ − c‖² (∂/∂θ = θ − c on the GPU), the twin's after as many steps; compared per submit.
-fn run_quadratic_vs_twin(p: usize, cfg: &AdamWConfig, k: usize, submits: usize, seed: u64) {
+/// `scale`: of θ0 and c, small beside the rates so that f32 rounding of θ does not mask the
+/// updates' error.
+fn run_quadratic_vs_twin(
+    p: usize,
+    cfg: &AdamWConfig,
+    k: usize,
+    submits: usize,
+    seed: u64,
+    scale: f32,
+) {
     let mut rng = Rng::new(seed);
-    let params = rng.vec(p, 1.0);
-    let target = rng.vec(p, 1.0);
+    let params = rng.vec(p, scale);
+    let target = rng.vec(p, scale);
     let neg: Vec<f32> = target.iter().map(|x| -x).collect();
     let table = optim::group_table(&three_groups(p)).unwrap();
     let (tp, tn, tg, tm, ts) = (
@@ -370,10 +379,18 @@ fn run_quadratic_vs_twin(p: usize, cfg: &AdamWConfig, k: usize, submits: usize, 
             .zip(&params)
             .map(|(a, b)| (a - *b as f64) as f32)
             .collect();
-        let what = format!("AdamW P={p} clip={:?} after step {step} (submit {run})", cfg.max_grad_norm);
+        let what = format!(
+            "AdamW P={p} clip={:?} after step {step} (submit {run})",
+            cfg.max_grad_norm
+        );
         assert_close(&format!("{what}: θ − θ0"), &du, &dw, 2e-5);
         let wm32: Vec<f32> = wm.iter().map(|&x| x as f32).collect();
-        assert_close(&format!("{what}: moments"), &g.download(&tm).unwrap(), &wm32, 2e-5);
+        assert_close(
+            &format!("{what}: moments"),
+            &g.download(&tm).unwrap(),
+            &wm32,
+            2e-5,
+        );
     }
 }
 
@@ -390,16 +407,16 @@ fn adamw_matches_twin_through_warmup_cosine_and_after() {
     for &p in &[1usize, 7, 257, 20001] {
         let mut cfg = AdamWConfig::new(sched);
         cfg.grad_scale = 0.5;
-        run_quadratic_vs_twin(p, &cfg, 4, 4, 600 + p as u64);
+        run_quadratic_vs_twin(p, &cfg, 4, 4, 600 + p as u64, 1.0);
         // Clipping that binds (‖g‖ ~ √P / 2 ≫ 0.3) on most steps.
         cfg.max_grad_norm = Some(0.3);
-        run_quadratic_vs_twin(p, &cfg, 4, 4, 700 + p as u64);
+        run_quadratic_vs_twin(p, &cfg, 4, 4, 700 + p as u64, 1.0);
     }
     // No warm-up, and the paper's schedule at its own tiny rates.
     let mut cfg = AdamWConfig::new(Schedule { warmup: 0, ..sched });
     cfg.max_grad_norm = Some(1.0);
-    run_quadratic_vs_twin(33, &cfg, 5, 3, 801);
-    run_quadratic_vs_twin(33, &AdamWConfig::new(Schedule::paper(20)), 5, 5, 802);
+    run_quadratic_vs_twin(33, &cfg, 5, 3, 801, 1.0);
+    run_quadratic_vs_twin(33, &AdamWConfig::new(Schedule::paper(20)), 5, 5, 802, 1e-4);
 }
 
 #[test]
@@ -411,7 +428,9 @@ fn adamw_schedule_twin_follows_the_stated_formula() {
     assert_eq!(cpu::scheduled_lr(&s, 5), 5e-5f32 as f64);
     let mid = cpu::scheduled_lr(&s, 5 + 95 / 2);
     let want_mid = 1e-7f32 as f64
-        + 0.5 * (5e-5f32 as f64 - 1e-7f32 as f64) * (1.0 + (std::f64::consts::PI * 47.0 / 95.0).cos());
+        + 0.5
+            * (5e-5f32 as f64 - 1e-7f32 as f64)
+            * (1.0 + (std::f64::consts::PI * 47.0 / 95.0).cos());
     assert!((mid - want_mid).abs() < 1e-18);
     assert_eq!(cpu::scheduled_lr(&s, 100), 1e-7f32 as f64);
     assert_eq!(cpu::scheduled_lr(&s, 1000), 1e-7f32 as f64);
@@ -427,7 +446,8 @@ fn adamw_two_steps_follow_torchs_documented_formulas() {
     //   θ ← θ − lr (m / (1 − 0.9ᵗ)) / (√(v / (1 − 0.999ᵗ)) + 1e-8)
     // Step 1: g = (0.25, −1.5)/1.5206906, so m̂ = g, v̂ = g², θ0 = 1·(1 − 0.001) − 0.01 = 0.989,
     // θ1 = −2 − 0.005 = −1.995 (up to ε); step 2: ‖(−0.1, 0.5)‖ < 1, no clip. The values are
-    // that recursion evaluated in f64 (Python, independently of the crate).
+    // that recursion evaluated in f64 (Python, independently of the crate) with the decimal
+    // hyper-parameters; the crate's are f32 (β1 = 0.9 is 0.89999998), hence 1e-7 for the twin.
     const WANT: [[f64; 2]; 2] = [
         [0.9890000006082766, -1.9950000000506898],
         [0.9605566585848466, -1.9819490043352537],
@@ -445,8 +465,18 @@ fn adamw_two_steps_follow_torchs_documented_formulas() {
     cfg.grad_scale = 0.5;
     cfg.max_grad_norm = Some(1.0);
     let groups = [
-        ParamGroup { name: "w".into(), len: 1, lr_scale: 1.0, weight_decay: 0.1 },
-        ParamGroup { name: "b".into(), len: 1, lr_scale: 0.5, weight_decay: 0.0 },
+        ParamGroup {
+            name: "w".into(),
+            len: 1,
+            lr_scale: 1.0,
+            weight_decay: 0.1,
+        },
+        ParamGroup {
+            name: "b".into(),
+            len: 1,
+            lr_scale: 0.5,
+            weight_decay: 0.0,
+        },
     ];
     let table = optim::group_table(&groups).unwrap();
     let (tp, tgr, tg, tm, ts) = (
@@ -477,17 +507,25 @@ fn adamw_two_steps_follow_torchs_documented_formulas() {
                 WANT[t][i]
             );
         }
-        cpu::adamw(&cfg, t as u32, &mut twin.0, &f64s(gr), &f64s(&table), &mut twin.1);
+        cpu::adamw(
+            &cfg,
+            t as u32,
+            &mut twin.0,
+            &f64s(gr),
+            &f64s(&table),
+            &mut twin.1,
+        );
         for i in 0..2 {
-            assert!((twin.0[i] - WANT[t][i]).abs() < 1e-12, "twin step {}", t + 1);
+            assert!((twin.0[i] - WANT[t][i]).abs() < 1e-7, "twin step {}", t + 1);
         }
     }
+    // v carries 1 − β2 with β2 = 0.999 as f32 (1 − β2 = 0.00099998713): 1.3e-5 relative.
     let m = g.download(&tm).unwrap();
     for i in 0..2 {
-        assert!((m[2 * i] as f64 - WANT_M[i]).abs() < 1e-7 * WANT_M[i].abs().max(1e-3));
-        assert!((m[2 * i + 1] as f64 - WANT_V[i]).abs() < 1e-6 * WANT_V[i]);
-        assert!((twin.1[2 * i] - WANT_M[i]).abs() < 1e-14);
-        assert!((twin.1[2 * i + 1] - WANT_V[i]).abs() < 1e-16);
+        assert!((m[2 * i] as f64 - WANT_M[i]).abs() < 1e-5 * WANT_M[i].abs());
+        assert!((m[2 * i + 1] as f64 - WANT_V[i]).abs() < 3e-5 * WANT_V[i]);
+        assert!((twin.1[2 * i] - WANT_M[i]).abs() < 1e-6 * WANT_M[i].abs());
+        assert!((twin.1[2 * i + 1] - WANT_V[i]).abs() < 3e-5 * WANT_V[i]);
     }
 }
 
@@ -568,7 +606,9 @@ fn adamw_bad_arguments_are_errors_naming_the_tensor() {
     let [p, gr, gt, m, s, gb] = [&tp, &tgr, &tg, &tm, &ts, &tgb].map(|t| plan.external(t));
     let ok = AdamWConfig::new(Schedule::paper(10));
     let err = |plan: &mut PlanBuilder, cfg: &AdamWConfig, gt| {
-        optim::adamw(plan, cfg, p, gr, gt, m, s).unwrap_err().to_string()
+        optim::adamw(plan, cfg, p, gr, gt, m, s)
+            .unwrap_err()
+            .to_string()
     };
     assert!(err(&mut plan, &ok, gb).contains("tab-short"));
     let bad = |f: &dyn Fn(&mut AdamWConfig)| {
@@ -581,8 +621,16 @@ fn adamw_bad_arguments_are_errors_naming_the_tensor() {
     assert!(err(&mut plan, &bad(&|c| c.max_grad_norm = Some(-1.0)), gt).contains("max_grad_norm"));
     assert!(err(&mut plan, &bad(&|c| c.schedule.warmup = 11), gt).contains("warmup"));
     assert!(err(&mut plan, &bad(&|c| c.schedule.lr_max = f32::NAN), gt).contains("lr_max"));
-    let neg = ParamGroup { name: "oops".into(), len: 1, lr_scale: -1.0, weight_decay: 0.0 };
-    assert!(optim::group_table(&[neg]).unwrap_err().to_string().contains("oops"));
+    let neg = ParamGroup {
+        name: "oops".into(),
+        len: 1,
+        lr_scale: -1.0,
+        weight_decay: 0.0,
+    };
+    assert!(optim::group_table(&[neg])
+        .unwrap_err()
+        .to_string()
+        .contains("oops"));
     assert_eq!(plan.dispatch_count(), 0);
     optim::adamw(&mut plan, &ok, p, gr, gt, m, s).unwrap();
     assert_eq!(plan.dispatch_count(), 1);

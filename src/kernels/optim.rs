@@ -472,7 +472,11 @@ pub mod cpu {
 
     /// (‖scale·g‖₂, min(max_norm / (‖scale·g‖₂ + 1e-6), 1)).
     pub fn grad_norm(grads: &[f64], scale: f64, max_norm: f64) -> (f64, f64) {
-        let norm = grads.iter().map(|g| (g * scale).powi(2)).sum::<f64>().sqrt();
+        let norm = grads
+            .iter()
+            .map(|g| (g * scale).powi(2))
+            .sum::<f64>()
+            .sqrt();
         (norm, (max_norm / (norm + 1e-6)).min(1.0))
     }
 
