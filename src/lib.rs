@@ -60,6 +60,7 @@ pub mod metrics;
 pub mod nn;
 pub mod object;
 pub mod render;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use gpu::{DType, Gpu, Plan, PlanBuilder, Tensor};
