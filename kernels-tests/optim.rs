@@ -515,8 +515,8 @@ fn adamw_two_steps_follow_torchs_documented_formulas() {
             &f64s(&table),
             &mut twin.1,
         );
-        for i in 0..2 {
-            assert!((twin.0[i] - WANT[t][i]).abs() < 1e-7, "twin step {}", t + 1);
+        for (x, want) in twin.0.iter().zip(&WANT[t]) {
+            assert!((x - want).abs() < 1e-7, "twin step {}", t + 1);
         }
     }
     // v carries 1 − β2 with β2 = 0.999 as f32 (1 − β2 = 0.00099998713): 1.3e-5 relative.

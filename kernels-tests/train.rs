@@ -7,6 +7,11 @@ use hopgpu::kernels::optim::{AdamWConfig, ParamGroup, Schedule};
 use hopgpu::train::{checkpoint, AdamWState, Progress};
 use hopgpu::PlanBuilder;
 
+/// A checkpoint's tensors as written: (name, dtype, shape, bytes).
+type Tensors = Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)>;
+type Meta = std::collections::HashMap<String, String>;
+type Edit = Box<dyn Fn(&mut Tensors, &mut Meta)>;
+
 const P: usize = 1001;
 
 fn groups() -> Vec<ParamGroup> {
@@ -195,10 +200,7 @@ fn loading_refuses_what_does_not_fit_naming_file_and_tensor() {
     gr[1].weight_decay = 0.01;
     assert!(err(&good, &config(), &gr).contains("groups"));
     // Tensors mis-shaped, of the wrong dtype, missing, unexpected, non-finite.
-    let cases: Vec<(
-        &str,
-        Box<dyn Fn(&mut Vec<_>, &mut std::collections::HashMap<String, String>)>,
-    )> = vec![
+    let cases: Vec<(&str, Edit)> = vec![
         (
             "adamw.moments",
             Box::new(

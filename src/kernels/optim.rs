@@ -297,9 +297,8 @@ pub struct ParamGroup {
 pub fn group_table(groups: &[ParamGroup]) -> Result<Vec<f32>> {
     let mut t = Vec::new();
     for g in groups {
-        if !(g.lr_scale.is_finite() && g.lr_scale >= 0.0)
-            || !(g.weight_decay.is_finite() && g.weight_decay >= 0.0)
-        {
+        let ok = |x: f32| x.is_finite() && x >= 0.0;
+        if !(ok(g.lr_scale) && ok(g.weight_decay)) {
             return Err(Error::Invalid(format!(
                 "parameter group `{}`: lr_scale and weight_decay must be finite and \
                  non-negative, got {} and {}",
