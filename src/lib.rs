@@ -49,6 +49,7 @@
 //! # }
 //! ```
 
+pub mod data;
 pub mod error;
 pub mod fit;
 pub mod gpu;
