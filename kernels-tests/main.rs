@@ -55,6 +55,7 @@ mod soft_bin;
 mod softmax;
 mod softmax_backward;
 mod subdivide;
+mod synthetic_data;
 mod torch_ckpt;
 mod vertex_sample;
 mod video;

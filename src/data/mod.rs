@@ -79,11 +79,17 @@ pub fn write_sample(dir: &Path, name: &str, s: &SynthSample) -> Result<()> {
         mkdir(&dir.join(sub))?;
     }
     let ip = dir.join("images").join(format!("{name}.png"));
-    write(&ip, &png_bytes(&image::DynamicImage::ImageRgb8(s.image.clone()), &ip)?)?;
+    write(
+        &ip,
+        &png_bytes(&image::DynamicImage::ImageRgb8(s.image.clone()), &ip)?,
+    )?;
     let mp = dir.join("masks").join(format!("{name}.png"));
     let mask = GrayImage::from_raw(w as u32, h as u32, s.segmentation.clone())
         .ok_or_else(|| Error::Invalid(format!("sample {name}: segmentation size")))?;
-    write(&mp, &png_bytes(&image::DynamicImage::ImageLuma8(mask), &mp)?)?;
+    write(
+        &mp,
+        &png_bytes(&image::DynamicImage::ImageLuma8(mask), &mp)?,
+    )?;
     let lp = dir.join("labels").join(format!("{name}.json"));
     let json = serde_json::to_string(&s.labels)
         .map_err(|e| Error::format(lp.display().to_string(), e.to_string()))?;
@@ -187,7 +193,10 @@ pub fn read_sample(dir: &Path, name: &str) -> Result<SynthSample> {
     if image.dimensions() != (w, h) {
         return Err(Error::format(
             ip.display().to_string(),
-            format!("{:?} pixels, the labels' width × height say {w}×{h}", image.dimensions()),
+            format!(
+                "{:?} pixels, the labels' width × height say {w}×{h}",
+                image.dimensions()
+            ),
         ));
     }
     let mp = dir.join("masks").join(format!("{name}.png"));
@@ -195,7 +204,10 @@ pub fn read_sample(dir: &Path, name: &str) -> Result<SynthSample> {
     if mask.dimensions() != (w, h) {
         return Err(Error::format(
             mp.display().to_string(),
-            format!("{:?} pixels, the labels' width × height say {w}×{h}", mask.dimensions()),
+            format!(
+                "{:?} pixels, the labels' width × height say {w}×{h}",
+                mask.dimensions()
+            ),
         ));
     }
     let segmentation = mask.into_raw();

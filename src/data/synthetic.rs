@@ -222,10 +222,7 @@ impl Labels {
                 if got != want {
                     return Err(bad(
                         &format!("{side}.{f}"),
-                        format!(
-                            "{got} entries, expected {want} (present = {})",
-                            h.present
-                        ),
+                        format!("{got} entries, expected {want} (present = {})", h.present),
                     ));
                 }
             }
@@ -249,7 +246,10 @@ impl Labels {
             finite(side, &mut all)?;
             if let Some(b) = h.bbox {
                 if b[2] < b[0] || b[3] < b[1] {
-                    return Err(bad(&format!("{side}.box"), format!("{b:?} is not x0 ≤ x1, y0 ≤ y1")));
+                    return Err(bad(
+                        &format!("{side}.box"),
+                        format!("{b:?} is not x0 ≤ x1, y0 ≤ y1"),
+                    ));
                 }
             }
         }
@@ -279,7 +279,10 @@ impl Labels {
             return Err(bad("object.rotation", "is not a rotation".into()));
         }
         if (0..6).any(|i| (o.rot6d[i] - o.rotation[i / 3][i % 3]).abs() > 1e-6) {
-            return Err(bad("object.rot6d", "is not the first two rows of `rotation`".into()));
+            return Err(bad(
+                "object.rot6d",
+                "is not the first two rows of `rotation`".into(),
+            ));
         }
         Ok(())
     }
@@ -555,7 +558,9 @@ impl Generator {
             ));
         }
         if pool.templates.is_empty() {
-            return Err(Error::Invalid("synthetic data: the template pool is empty".into()));
+            return Err(Error::Invalid(
+                "synthetic data: the template pool is empty".into(),
+            ));
         }
         if let Some(t) = pool.templates.iter().find(|t| t.mesh.faces.is_empty()) {
             return Err(Error::Invalid(format!(
@@ -588,12 +593,19 @@ impl Generator {
         let share = rng.range(0.2, 0.6);
         let mut hand_pose = Vec::with_capacity(45);
         for (j, (axis, f)) in axes.iter().zip(fist).enumerate() {
-            let finger = share + if j % 3 == 0 { rng.range(-0.1, 0.1) } else { 0.0 };
+            let finger = share
+                + if j % 3 == 0 {
+                    rng.range(-0.1, 0.1)
+                } else {
+                    0.0
+                };
             for a in axis {
                 hand_pose.push((*a as f64 * f * finger + rng.range(-0.08, 0.08)) as f32);
             }
         }
-        let betas: Vec<f32> = (0..NUM_BETAS).map(|_| rng.range(-1.5, 1.5) as f32).collect();
+        let betas: Vec<f32> = (0..NUM_BETAS)
+            .map(|_| rng.range(-1.5, 1.5) as f32)
+            .collect();
         PlacedHand {
             side,
             global_orient: rot::matrix_to_axis_angle(orient),
@@ -622,7 +634,7 @@ impl Generator {
     /// Makes the sample of `seed`.
     pub fn sample(&self, seed: u64, cfg: &SynthConfig) -> Result<SynthSample> {
         cfg.check()?;
-        let mut rng = Rng(seed ^ 0x5EED_0F_DA7A);
+        let mut rng = Rng(seed ^ 0x005E_ED0F_DA7A);
         let class = rng.below(self.pool.templates.len());
         let t = &self.pool.templates[class];
         let articulation = if t.articulation.is_some() {
@@ -725,10 +737,20 @@ impl Generator {
             ]
         };
         let bbox_of = |v: &[f32]| -> [f32; 4] {
-            let mut b = [f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY];
+            let mut b = [
+                f32::INFINITY,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NEG_INFINITY,
+            ];
             for p in v.chunks_exact(3) {
                 let q = proj([p[0], p[1], p[2]]);
-                b = [b[0].min(q[0]), b[1].min(q[1]), b[2].max(q[0]), b[3].max(q[1])];
+                b = [
+                    b[0].min(q[0]),
+                    b[1].min(q[1]),
+                    b[2].max(q[0]),
+                    b[3].max(q[1]),
+                ];
             }
             b
         };
@@ -741,7 +763,10 @@ impl Generator {
             translation: translation.map(|x| x as f32),
             articulation: articulation as f32,
             articulated: t.articulation.is_some(),
-            vertices: object_v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+            vertices: object_v
+                .chunks_exact(3)
+                .map(|p| [p[0], p[1], p[2]])
+                .collect(),
             bbox: bbox_of(&object_v),
         };
         let absent = |side: &str| HandLabel {
@@ -759,7 +784,7 @@ impl Generator {
         };
         let mut right = absent("right");
         let mut left = absent("left");
-        let mut meshes: Vec<(Vec<f32>, &[[u32; 3]], u8)> = Vec::new();
+        let mut meshes: Vec<DrawMesh> = Vec::new();
         for hd in &hands {
             let transl = add(hd.transl, shift).map(|x| x as f32);
             let go = hd.global_orient.map(|x| x as f32);
@@ -875,7 +900,13 @@ impl Generator {
             let (_, n2) = palm_frame(&j, &v);
             // Face the object from the side opposite the first hand, ± 30°.
             let wobble = rng.dir();
-            let m = unit(add(scale(n, -1.0), scale(unit(sub(wobble, scale(n, dot(wobble, n)))), rng.range(0.0, 0.55))));
+            let m = unit(add(
+                scale(n, -1.0),
+                scale(
+                    unit(sub(wobble, scale(n, dot(wobble, n)))),
+                    rng.range(0.0, 0.55),
+                ),
+            ));
             let q = align(n2, m);
             let g = rot::axis_angle_to_matrix(h2.global_orient);
             h2.global_orient = rot::matrix_to_axis_angle(rot::matmul3(&q, &g));
@@ -907,37 +938,50 @@ impl Generator {
     }
 }
 
+/// A mesh to draw: flat vertices, faces, segmentation id.
+type DrawMesh<'a> = (Vec<f32>, &'a [[u32; 3]], u8);
+
 /// Renders the meshes (z-buffer, per-vertex Lambert, two-sided) over a random background.
+#[allow(clippy::needless_range_loop)]
 fn render(
     rng: &mut Rng,
     cfg: &SynthConfig,
     k: &Intrinsics,
-    meshes: &[(Vec<f32>, &[[u32; 3]], u8)],
+    meshes: &[DrawMesh],
     object_top: &[f32],
 ) -> (RgbImage, Vec<u8>) {
     let (w, h) = (cfg.width, cfg.height);
     let mut rgb = background(rng, w, h);
     let mut depth = vec![f32::INFINITY; w * h];
     let mut seg = vec![SEG_BACKGROUND; w * h];
-    let light = unit(add(rng.dir(), [0.0, 0.0, -1.2]));
+    // The direction the light travels: mostly away from the camera (lighting the visible side).
+    let light = unit(add(rng.dir(), [0.0, 0.0, 1.2]));
     let ambient = rng.range(0.15, 0.4);
     let diffuse = rng.range(0.6, 1.0);
-    let light_rgb = [rng.range(0.85, 1.0), rng.range(0.85, 1.0), rng.range(0.85, 1.0)];
+    let light_rgb = [
+        rng.range(0.85, 1.0),
+        rng.range(0.85, 1.0),
+        rng.range(0.85, 1.0),
+    ];
     let (fx, fy, cx, cy) = (k.fx as f64, k.fy as f64, k.cx as f64, k.cy as f64);
     for (verts, faces, id) in meshes {
         // Colours: skin for hands (varying tone), two random colours for the object's parts.
         let (base, other) = if *id == SEG_OBJECT {
-            let c = [rng.range(0.1, 0.95), rng.range(0.1, 0.95), rng.range(0.1, 0.95)];
-            let d = [rng.range(0.1, 0.95), rng.range(0.1, 0.95), rng.range(0.1, 0.95)];
+            let c = [
+                rng.range(0.1, 0.95),
+                rng.range(0.1, 0.95),
+                rng.range(0.1, 0.95),
+            ];
+            let d = [
+                rng.range(0.1, 0.95),
+                rng.range(0.1, 0.95),
+                rng.range(0.1, 0.95),
+            ];
             (c, d)
         } else {
             let tone = rng.unit();
-            let c = [
-                0.95 - 0.45 * tone,
-                0.76 - 0.45 * tone,
-                0.64 - 0.42 * tone,
-            ]
-            .map(|x| x + rng.range(-0.03, 0.03));
+            let c = [0.95 - 0.45 * tone, 0.76 - 0.45 * tone, 0.64 - 0.42 * tone]
+                .map(|x| x + rng.range(-0.03, 0.03));
             (c, c)
         };
         let nv = verts.len() / 3;
