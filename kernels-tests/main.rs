@@ -56,6 +56,7 @@ mod softmax;
 mod softmax_backward;
 mod subdivide;
 mod torch_ckpt;
+mod train_loss;
 mod vertex_sample;
 mod video;
 mod wilor;

@@ -46,6 +46,7 @@ pub mod soft_grad;
 pub mod softmax;
 pub mod softmax_backward;
 pub mod subdivide;
+pub mod train_loss;
 pub mod vertex_sample;
 
 /// The families in [`SHADERS`] that have no file in `shaders/`: `build.rs` generates them
@@ -93,6 +94,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("softmax", softmax::SOURCE),
     ("softmax_backward", softmax_backward::SOURCE),
     ("subdivide", subdivide::SOURCE),
+    ("train_loss", train_loss::SOURCE),
     ("vertex_sample", vertex_sample::SOURCE),
 ];
 
