@@ -784,3 +784,268 @@ fn bad_shapes_and_weights_are_errors_naming_them() {
     assert!(tl::mse(&mut plan, batch, &term, 1.0, g, bad).is_err());
     assert!(tl::mse(&mut plan, batch, &term, 1.0, g, out).is_ok());
 }
+
+mod full {
+    use super::*;
+    use hopgpu::hopformer::loss::{self, Hand, LossWeights, Masks, Object, Sample, TERMS};
+
+    #[test]
+    fn weights_presets_and_validation() {
+        let jt = LossWeights::default();
+        assert_eq!(jt, LossWeights::joint_transformer());
+        assert_eq!(jt.get("mano/pose/r"), Some(10.0));
+        assert_eq!(jt.get("mano/beta/l"), Some(0.001));
+        let p = LossWeights::paper();
+        assert_eq!(p.get("mano/kp3d/l"), Some(10.0));
+        assert_eq!(p.get("object/class"), Some(0.001));
+        assert_eq!(p.get("object/rot_geodesic"), Some(1.0));
+        let mut w = jt.clone();
+        w.set("object/kp3d", f32::NAN).unwrap();
+        w.set("cd/lo", -1.0).unwrap();
+        let e = w.validate().unwrap_err().to_string();
+        assert!(e.contains("object/kp3d") && e.contains("cd/lo"), "{e}");
+        assert!(w.set("no/such", 1.0).is_err());
+    }
+
+    /// The whole loss on the GPU against the twins composed by hand here.
+    #[test]
+    fn record_matches_twin_terms_and_a_shared_gradient() {
+        let (b, vh, vo, ko, c) = (3usize, 50usize, 40usize, 8usize, 5usize);
+        let mut rng = Rng::new(99);
+        let mut keep: Vec<(String, Vec<f32>, Tensor)> = Vec::new();
+        let mut plan = PlanBuilder::new(gpu());
+        let mut t = |name: &str, shape: &[usize], data: Vec<f32>, plan: &mut PlanBuilder| {
+            let x = upload(name, shape, &data);
+            let v = plan.external(&x);
+            keep.push((name.to_string(), data, x));
+            v
+        };
+        let mut sample = |tag: &str, plan: &mut PlanBuilder, rng: &mut Rng| {
+            let mut hand = |s: &str, plan: &mut PlanBuilder, rng: &mut Rng| Hand {
+                pose: t(
+                    &format!("{tag} {s} pose"),
+                    &[b, 16, 9],
+                    rng.vec(b * 144, 1.0),
+                    plan,
+                ),
+                betas: t(
+                    &format!("{tag} {s} betas"),
+                    &[b, 10],
+                    rng.vec(b * 10, 1.0),
+                    plan,
+                ),
+                kp3d: t(
+                    &format!("{tag} {s} kp3d"),
+                    &[b, 21, 3],
+                    rng.vec(b * 63, 0.1),
+                    plan,
+                ),
+                kp2d: t(
+                    &format!("{tag} {s} kp2d"),
+                    &[b, 21, 2],
+                    rng.vec(b * 42, 1.0),
+                    plan,
+                ),
+                cam_t: t(
+                    &format!("{tag} {s} cam_t"),
+                    &[b, 3],
+                    rng.vec(b * 3, 1.0),
+                    plan,
+                ),
+                verts: t(
+                    &format!("{tag} {s} verts"),
+                    &[b, vh, 3],
+                    rng.vec(b * vh * 3, 0.05),
+                    plan,
+                ),
+            };
+            let right = hand("right", plan, rng);
+            let left = hand("left", plan, rng);
+            let rot: Vec<f32> = (0..b)
+                .flat_map(|_| {
+                    let a = [
+                        rng.uniform() as f64,
+                        rng.uniform() as f64,
+                        rng.uniform() as f64,
+                    ];
+                    f32s(&rot(a))
+                })
+                .collect();
+            let class: Vec<f32> = if tag == "pred" {
+                rng.vec(b * c, 2.0)
+            } else {
+                (0..b).map(|i| (i % c) as f32).collect()
+            };
+            let cshape = if tag == "pred" { vec![b, c] } else { vec![b] };
+            let object = Object {
+                rot: t(&format!("{tag} rot"), &[b, 9], rot, plan),
+                cam_t: t(
+                    &format!("{tag} o cam_t"),
+                    &[b, 3],
+                    rng.vec(b * 3, 1.0),
+                    plan,
+                ),
+                radian: t(&format!("{tag} radian"), &[b, 1], rng.vec(b, 1.0), plan),
+                kp3d: t(
+                    &format!("{tag} o kp3d"),
+                    &[b, ko, 3],
+                    rng.vec(b * ko * 3, 0.1),
+                    plan,
+                ),
+                kp2d: t(
+                    &format!("{tag} o kp2d"),
+                    &[b, ko, 2],
+                    rng.vec(b * ko * 2, 1.0),
+                    plan,
+                ),
+                class: t(&format!("{tag} class"), &cshape, class, plan),
+                verts: t(
+                    &format!("{tag} o verts"),
+                    &[b, vo, 3],
+                    rng.vec(b * vo * 3, 0.05),
+                    plan,
+                ),
+            };
+            Sample {
+                right,
+                left,
+                object,
+            }
+        };
+        let pred = sample("pred", &mut plan, &mut rng);
+        let label = sample("label", &mut plan, &mut rng);
+        let dist: Vec<f32> = (0..b * vh)
+            .map(|i| if i % 3 == 0 { 1e-3 } else { 1e-2 })
+            .collect();
+        let idx: Vec<f32> = (0..b * vh).map(|i| (i % vo) as f32).collect();
+        let masks = Masks {
+            right: t("right valid", &[b], vec![1.0, 1.0, 0.0], &mut plan),
+            left: t("left valid", &[b], vec![1.0, 0.0, 1.0], &mut plan),
+            right_joints: t("right joints", &[b, 21], vec![1.0; b * 21], &mut plan),
+            left_joints: t("left joints", &[b, 21], vec![1.0; b * 21], &mut plan),
+            object: t("object valid", &[b], vec![1.0; b], &mut plan),
+            object_keypoints: t("object kp valid", &[b], vec![1.0, 0.0, 1.0], &mut plan),
+            articulated: t("articulated", &[b], vec![0.0, 1.0, 1.0], &mut plan),
+            contact_right: (
+                t("dist ro", &[b, vh], dist.clone(), &mut plan),
+                t("idx ro", &[b, vh], idx.clone(), &mut plan),
+            ),
+            contact_left: (
+                t("dist lo", &[b, vh], dist.clone(), &mut plan),
+                t("idx lo", &[b, vh], idx.clone(), &mut plan),
+            ),
+        };
+        let w = LossWeights::paper();
+        let out = loss::record(&mut plan, b, &pred, &label, &masks, &w).unwrap();
+        let built = plan.build().unwrap();
+        built.run(gpu()).unwrap();
+        let terms = gpu().download(built.output(out.terms).unwrap()).unwrap();
+        let gcam = gpu()
+            .download(built.output(out.grads.right.cam_t).unwrap())
+            .unwrap();
+        let d = |name: &str| -> Vec<f64> { f64s(&keep.iter().find(|k| k.0 == name).unwrap().1) };
+        let vs = Norm::ValidSamples;
+        let sum = |v: &[f64]| v.iter().sum::<f64>();
+        let (mr, ml, mo) = (d("right valid"), d("left valid"), d("object valid"));
+        // a few terms through the twins
+        let cam_r = cpu::mse(
+            b,
+            1,
+            3,
+            &d("pred right cam_t"),
+            &d("label right cam_t"),
+            &mr,
+            None,
+            None,
+            None,
+            None,
+            vs,
+        );
+        let transl_l = cpu::mse(
+            b,
+            1,
+            3,
+            &d("pred left cam_t"),
+            &d("label left cam_t"),
+            &ml,
+            Some(&mr),
+            None,
+            None,
+            Some((&d("pred right cam_t"), &d("label right cam_t"))),
+            vs,
+        );
+        let transl_o = cpu::mse(
+            b,
+            1,
+            3,
+            &d("pred o cam_t"),
+            &d("label o cam_t"),
+            &mo,
+            Some(&mr),
+            None,
+            None,
+            Some((&d("pred right cam_t"), &d("label right cam_t"))),
+            vs,
+        );
+        let kp3d_o = cpu::mse(
+            b,
+            ko,
+            3,
+            &d("pred o kp3d"),
+            &d("label o kp3d"),
+            &mo,
+            Some(&d("object kp valid")),
+            None,
+            Some(ko / 2),
+            None,
+            vs,
+        );
+        let geo = cpu::geodesic(b, &d("pred rot"), &d("label rot"), &mo);
+        let ce = cpu::cross_entropy(b, c, &d("pred class"), &d("label class"), &mo);
+        let cd = cpu::contact_deviation(
+            b,
+            vh,
+            vo,
+            &d("pred left verts"),
+            &d("pred o verts"),
+            &f64s(&dist),
+            &f64s(&idx),
+            &mo,
+            &ml,
+            3e-3f32 as f64,
+        );
+        let at = |n: &str| TERMS.iter().position(|t| *t == n).unwrap();
+        for (name, want) in [
+            ("mano/cam_t/r", sum(&cam_r.0)),
+            ("mano/transl/l", sum(&transl_l.0)),
+            ("object/transl", sum(&transl_o.0)),
+            ("object/kp3d", sum(&kp3d_o.0)),
+            ("object/rot_geodesic", sum(&geo.0)),
+            ("object/class", sum(&ce.0)),
+            ("cd/lo", sum(&cd.0)),
+        ] {
+            let got = terms[at(name)] as f64;
+            assert!(
+                (got - want).abs() <= 1e-5 * want.abs().max(1e-3),
+                "{name}: {got} vs {want}"
+            );
+        }
+        // the total is Σ w_t term_t over the terms read back
+        let total: f64 = terms[..TERMS.len()]
+            .iter()
+            .zip(&w.0)
+            .map(|(a, b)| *a as f64 * *b as f64)
+            .sum();
+        assert!((terms[TERMS.len()] as f64 - total).abs() <= 1e-5 * total.abs());
+        // right cam_t: its own term, and the reference of both relative translations
+        let wg = |n: &str| w.get(n).unwrap() as f64;
+        let want: Vec<f32> = (0..b * 3)
+            .map(|i| {
+                (wg("mano/cam_t/r") * cam_r.1[i]
+                    + wg("mano/transl/l") * transl_l.2[i]
+                    + wg("object/transl") * transl_o.2[i]) as f32
+            })
+            .collect();
+        assert_close("d total / d right cam_t", &gcam, &want, 1e-5);
+    }
+}

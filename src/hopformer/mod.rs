@@ -3,6 +3,7 @@
 
 pub mod dinov2;
 pub mod head;
+pub mod loss;
 pub mod model;
 pub mod output;
 pub mod protocol;
