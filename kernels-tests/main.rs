@@ -17,6 +17,7 @@ mod conv_transpose;
 mod ecfit;
 mod elementwise;
 mod fit;
+mod fit_results;
 mod fuzz;
 mod golden;
 mod hand;

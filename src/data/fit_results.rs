@@ -181,6 +181,12 @@ fn unfinished(odir: &Path) -> String {
 
 /// Reads one sample: its output folder `out_dir/<entry.name>` and its input `entry.dir`.
 pub fn read_fit_sample(entry: &SampleEntry, out_dir: &Path, opts: &ReadOptions) -> Result<Read> {
+    if !(opts.tolerance_m.is_finite() && opts.tolerance_m >= 0.0) {
+        return Err(Error::Invalid(format!(
+            "fit results: tolerance_m = {} must be a finite distance ≥ 0",
+            opts.tolerance_m
+        )));
+    }
     let odir: PathBuf = out_dir.join(&entry.name);
     if dataset::read_done(&odir).is_none() {
         return Ok(Read::Skipped(unfinished(&odir)));
@@ -306,7 +312,7 @@ pub fn read_fit_sample(entry: &SampleEntry, out_dir: &Path, opts: &ReadOptions) 
         ));
     }
     let dh = max_dist(&hand_v, &hand_obj);
-    if !(dh <= opts.tolerance_m) {
+    if dh.is_nan() || dh > opts.tolerance_m {
         return Ok(Read::Skipped(format!(
             "hand.obj is {:.3} mm from the MANO hand of the parameters (is the MANO model the \
              fit's?)",
@@ -341,7 +347,7 @@ pub fn read_fit_sample(entry: &SampleEntry, out_dir: &Path, opts: &ReadOptions) 
         ));
     }
     let dobj = max_dist(&object_v, &object_obj);
-    if !(dobj <= opts.tolerance_m) {
+    if dobj.is_nan() || dobj > opts.tolerance_m {
         return Ok(Read::Skipped(format!(
             "object.obj is {:.3} mm from the template posed by params.json's object pose",
             dobj * 1e3
@@ -390,7 +396,11 @@ pub fn read_fit_sample(entry: &SampleEntry, out_dir: &Path, opts: &ReadOptions) 
             },
         )
     };
-    if let Some(p) = hand_v.iter().chain(&object_v).find(|p| !(p[2] > 0.0)) {
+    if let Some(p) = hand_v
+        .iter()
+        .chain(&object_v)
+        .find(|p| p[2].is_nan() || p[2] <= 0.0)
+    {
         return Ok(Read::Skipped(format!(
             "a fitted vertex {p:?} is not in front of the camera"
         )));
