@@ -47,6 +47,7 @@ mod resize;
 mod resize_backward;
 mod rigid;
 mod rotations;
+mod rotations_backward;
 mod sdf;
 mod sdf_grid;
 mod shaders;

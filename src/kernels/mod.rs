@@ -37,6 +37,7 @@ pub mod resize;
 pub mod resize_backward;
 pub mod rigid;
 pub mod rotations;
+pub mod rotations_backward;
 pub mod sdf;
 pub mod sdf_grid;
 pub mod soft;
@@ -85,6 +86,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("resize_backward", resize_backward::SOURCE),
     ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
+    ("rotations_backward", rotations_backward::SOURCE),
     ("sdf", sdf::SOURCE),
     ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
