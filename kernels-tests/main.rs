@@ -11,6 +11,7 @@ mod activation_backward;
 mod attention;
 mod attention_backward;
 mod camera;
+mod camera_backward;
 mod collision;
 mod contact;
 mod conv_transpose;

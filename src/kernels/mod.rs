@@ -14,6 +14,7 @@ pub mod activation_backward;
 pub mod attention;
 pub mod attention_backward;
 pub mod camera;
+pub mod camera_backward;
 pub mod collision;
 pub mod contact;
 pub mod conv_transpose;
@@ -62,6 +63,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("attention", attention::SOURCE),
     ("attention_backward", attention_backward::SOURCE),
     ("camera", camera::SOURCE),
+    ("camera_backward", camera_backward::SOURCE),
     ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
     ("conv_transpose", conv_transpose::SOURCE),
