@@ -35,6 +35,7 @@ mod namemap;
 mod nn;
 mod object;
 mod object_pose;
+mod object_pose_backward;
 mod optim;
 mod patch_embed;
 mod patch_embed_backward;

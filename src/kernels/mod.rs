@@ -29,6 +29,7 @@ pub mod mano_backward;
 pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
+pub mod object_pose_backward;
 pub mod optim;
 pub mod patch_embed;
 pub mod patch_embed_backward;
@@ -79,6 +80,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
+    ("object_pose_backward", object_pose_backward::SOURCE),
     ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("patch_embed_backward", patch_embed_backward::SOURCE),
