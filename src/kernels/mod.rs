@@ -14,6 +14,7 @@ pub mod activation_backward;
 pub mod attention;
 pub mod attention_backward;
 pub mod camera;
+pub mod camera_backward;
 pub mod collision;
 pub mod contact;
 pub mod conv_transpose;
@@ -28,6 +29,7 @@ pub mod mano_backward;
 pub mod mask_loss;
 pub mod matmul;
 pub mod object_pose;
+pub mod object_pose_backward;
 pub mod optim;
 pub mod patch_embed;
 pub mod patch_embed_backward;
@@ -37,6 +39,7 @@ pub mod resize;
 pub mod resize_backward;
 pub mod rigid;
 pub mod rotations;
+pub mod rotations_backward;
 pub mod sdf;
 pub mod sdf_grid;
 pub mod soft;
@@ -61,6 +64,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("attention", attention::SOURCE),
     ("attention_backward", attention_backward::SOURCE),
     ("camera", camera::SOURCE),
+    ("camera_backward", camera_backward::SOURCE),
     ("collision", collision::SOURCE),
     ("contact", contact::SOURCE),
     ("conv_transpose", conv_transpose::SOURCE),
@@ -76,6 +80,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("mask_loss", mask_loss::SOURCE),
     ("matmul", matmul::SOURCE),
     ("object_pose", object_pose::SOURCE),
+    ("object_pose_backward", object_pose_backward::SOURCE),
     ("optim", optim::SOURCE),
     ("patch_embed", patch_embed::SOURCE),
     ("patch_embed_backward", patch_embed_backward::SOURCE),
@@ -85,6 +90,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("resize_backward", resize_backward::SOURCE),
     ("rigid", rigid::SOURCE),
     ("rotations", rotations::SOURCE),
+    ("rotations_backward", rotations_backward::SOURCE),
     ("sdf", sdf::SOURCE),
     ("sdf_grid", sdf_grid::SOURCE),
     ("soft", soft::SOURCE),
