@@ -262,25 +262,7 @@ fn fused(
     v: Value,
     out: Value,
 ) -> Result<()> {
-    let u = check_u32;
-    let p = words(&[
-        u("query tokens", d.t)?,
-        u("key tokens", d.s)?,
-        u("heads", d.heads)?,
-        u("head dim", d.head_dim)?,
-        u("q offset", d.q.off)?,
-        u("q batch stride", d.q.batch_stride)?,
-        u("q row stride", d.q.row_stride)?,
-        u("k offset", d.k.off)?,
-        u("k batch stride", d.k.batch_stride)?,
-        u("k row stride", d.k.row_stride)?,
-        u("v offset", d.v.off)?,
-        u("v batch stride", d.v.batch_stride)?,
-        u("v row stride", d.v.row_stride)?,
-        u("out batch stride", d.out.batch_stride)?,
-        u("out row stride", d.out.row_stride)?,
-        d.scale.to_bits(),
-    ]);
+    let p = words(&desc_words(d)?);
     plan.dispatch(
         &SPEC,
         &[],
@@ -330,4 +312,28 @@ pub mod cpu {
             }
         }
     }
+}
+
+/// The fused kernels' first 16 parameter words for `d` (sizes, the q/k/v/out layouts, the
+/// scale), shared with `attention_backward`, whose kernels read the same block first.
+pub(crate) fn desc_words(d: &AttentionDesc) -> Result<Vec<u32>> {
+    let u = check_u32;
+    Ok(vec![
+        u("query tokens", d.t)?,
+        u("key tokens", d.s)?,
+        u("heads", d.heads)?,
+        u("head dim", d.head_dim)?,
+        u("q offset", d.q.off)?,
+        u("q batch stride", d.q.batch_stride)?,
+        u("q row stride", d.q.row_stride)?,
+        u("k offset", d.k.off)?,
+        u("k batch stride", d.k.batch_stride)?,
+        u("k row stride", d.k.row_stride)?,
+        u("v offset", d.v.off)?,
+        u("v batch stride", d.v.batch_stride)?,
+        u("v row stride", d.v.row_stride)?,
+        u("out batch stride", d.out.batch_stride)?,
+        u("out row stride", d.out.row_stride)?,
+        d.scale.to_bits(),
+    ])
 }

@@ -150,23 +150,8 @@ fn validate(plan: &PlanBuilder, d: &AttentionDesc, g: &GradRows, t: [Value; 7]) 
 fn fused(plan: &mut PlanBuilder, d: &AttentionDesc, g: &GradRows, t: [Value; 7]) -> Result<()> {
     let [q, k, v, d_out, dq, dk, dv] = t;
     let u = check_u32;
-    let p = words(&[
-        u("query tokens", d.t)?,
-        u("key tokens", d.s)?,
-        u("heads", d.heads)?,
-        u("head dim", d.head_dim)?,
-        u("q offset", d.q.off)?,
-        u("q batch stride", d.q.batch_stride)?,
-        u("q row stride", d.q.row_stride)?,
-        u("k offset", d.k.off)?,
-        u("k batch stride", d.k.batch_stride)?,
-        u("k row stride", d.k.row_stride)?,
-        u("v offset", d.v.off)?,
-        u("v batch stride", d.v.batch_stride)?,
-        u("v row stride", d.v.row_stride)?,
-        u("out batch stride", d.out.batch_stride)?,
-        u("out row stride", d.out.row_stride)?,
-        d.scale.to_bits(),
+    let mut w = super::attention::desc_words(d)?;
+    w.extend([
         u("dq offset", g.dq.off)?,
         u("dq batch stride", g.dq.batch_stride)?,
         u("dq row stride", g.dq.row_stride)?,
@@ -180,6 +165,7 @@ fn fused(plan: &mut PlanBuilder, d: &AttentionDesc, g: &GradRows, t: [Value; 7])
         0,
         0,
     ]);
+    let p = words(&w);
     let stats = plan.temp("attention_backward.row_stats", &[d.batch, d.heads, d.t, 2])?;
     plan.dispatch(
         &BACKWARD_Q,
