@@ -29,8 +29,8 @@ use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
 use crate::hand::model::{NUM_VERTS, OPENPOSE_ORDER};
 use crate::hand::{forward_cpu, HandPose, ManoInputs, ManoLayer, ManoModel, Side};
 use crate::kernels::layout::{self, Block, CopyDesc};
+use crate::kernels::preprocess::BoxCrop;
 use crate::kernels::preprocess::{self, BoxCropDesc};
-use crate::kernels::preprocess::{BoxCrop, CropDesc};
 use crate::kernels::rotations::cpu as rc;
 use crate::kernels::vertex_sample::{self, cpu as vs};
 use crate::kernels::{rotations, vertex_sample::CAM_EPS};
@@ -662,41 +662,14 @@ impl HandCrop {
         })
     }
 
-    /// The crop as `kernels::preprocess::CropDesc` of a `width × height` frame into an
-    /// `out × out` patch, equal to WiLoR's `cv2.warpAffine` map `src = c + (dst − out/2) ·
-    /// size/out` (pixel centres at integers). For a left hand the box is in the **mirrored**
-    /// frame (centre x → W − 1 − x): mirror the image before cropping.
-    pub fn crop_desc(&self, width: usize, height: usize, out: usize) -> CropDesc {
-        let s = self.size / out as f64;
-        let cx = if self.right {
-            self.center[0]
-        } else {
-            width as f64 - 1.0 - self.center[0]
-        };
-        let corner = |c: f64| (c - self.size / 2.0 - s / 2.0 + 0.5) as f32;
-        CropDesc::imagenet(
-            width,
-            height,
-            [
-                corner(cx),
-                corner(self.center[1]),
-                self.size as f32,
-                self.size as f32,
-            ],
-            out,
-            out,
-        )
-    }
-
     /// The crop as one item of `kernels::preprocess::crop_boxes_antialias` (the unmirrored
-    /// frame `image` of the batch, `out × out`): a right hand's box as in [`crop_desc`]; a left
-    /// hand's with `mirror` — the kernel mirrors the output columns about `(out − 1)/2`, while
+    /// frame `image` of the batch, `out × out`), equal to WiLoR's `cv2.warpAffine` map
+    /// `src = c + (dst − out/2) · size/out` (pixel centres at integers): a right hand's box
+    /// directly; a left hand's with `mirror` — the kernel mirrors the output columns about `(out − 1)/2`, while
     /// WiLoR mirrors the frame and keeps its crop centre at column `out/2`, so the box moves by
     /// one output pixel (`size/out` source pixels) to the right to give WiLoR's crop exactly.
     /// `blur_sigma` is WiLoR's anti-aliasing σ ([`HandCrop::antialias_sigma`], 0 when it does
     /// not blur), applied by `crop_boxes_antialias`.
-    ///
-    /// [`crop_desc`]: HandCrop::crop_desc
     pub fn box_crop(&self, image: usize, out: usize) -> BoxCrop {
         let s = self.size / out as f64;
         let cx = if self.right {
