@@ -76,6 +76,7 @@ mod train_head;
 mod train_loop;
 mod train_loss;
 mod train_outputs;
+mod train_wilor;
 mod vertex_sample;
 mod video;
 mod wilor;

@@ -377,6 +377,13 @@ impl WilorVit {
         })
     }
 
+    /// WiLoR's MANO query tokens \[R, D\] (R = 18: `pose_emb(init_hand_pose)`,
+    /// `shape_emb(init_betas)`, `cam_emb(init_cam)`, computed at load time), or `None` for
+    /// HaMeR's plain ViT.
+    pub fn mano_query_tokens(&self) -> Option<&Tensor> {
+        self.mano.as_ref().map(|m| &m.tokens)
+    }
+
     /// Hand tokens per image (192 for the full model).
     pub fn tokens(&self) -> usize {
         self.config.tokens()

@@ -72,6 +72,7 @@ pub fn record_dinov2(
         pw_grad,
         pb,
         c.patch_size,
+        0,
         "dinov2.patches",
     )?;
     let pos = p(plan, "embeddings.position_embeddings")?;

@@ -1,8 +1,9 @@
 //! Training HOPformer on the GPU: AdamW's device state over one flat parameter tensor
 //! ([`AdamWState`]) and checkpoints that save and resume it bit for bit ([`checkpoint`]); the
 //! flat parameter layout ([`params`]), the reverse-mode tape ([`tape`]), the head's training
-//! forward ([`head`]), the output chain ([`outputs`]), labels and micro-batches ([`batch`]) and
-//! the frozen-backbone trainer ([`trainer`]).
+//! forward ([`head`]) and the backbones' ([`dinov2`], [`wilor`]), the output chain
+//! ([`outputs`]), labels and micro-batches ([`batch`]) and the trainer ([`trainer`]: frozen
+//! backbones from cached tokens, or either backbone end to end from the frames).
 
 pub mod batch;
 pub mod checkpoint;
@@ -13,6 +14,7 @@ pub mod outputs;
 pub mod params;
 pub mod tape;
 pub mod trainer;
+pub mod wilor;
 
 pub use checkpoint::Progress;
 

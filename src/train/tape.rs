@@ -137,6 +137,7 @@ enum Op {
         w_grad: Value,
         b: Param,
         patch: usize,
+        padding: usize,
         y: Value,
     },
     /// `y = x + p`, `p` repeated over `x`'s leading elements (`p` has `period` elements).
@@ -154,7 +155,7 @@ enum Op {
         row_len: usize,
         y: Value,
     },
-    /// `y` [B, 1 + N, D] = [`row` (one [D] row for every batch item) | `x` [B, N, D]].
+    /// `y` [B, R + N, D] = [`row` (R rows of D, the same for every batch item) | `x` [B, N, D]].
     PrependRow {
         row: Value,
         x: Value,
@@ -170,6 +171,11 @@ enum Op {
     /// SwiGLU: `y = silu(gate) ⊙ up` of `h` = [gate | up].
     SwiGlu {
         h: Value,
+        y: Value,
+    },
+    /// `y` = `x`'s elements in order under another shape.
+    Reshape {
+        x: Value,
         y: Value,
     },
     /// Tokens `first .. first + count` of `x` [B, T, W] (the rest get zero gradient).
@@ -389,9 +395,9 @@ impl Tape {
         Ok(y)
     }
 
-    /// Patch embedding (`kernels::patch_embed`, no padding) of `image` [B, C, H, W], which
-    /// gets no gradient → a new intermediate [B, N, D]; `w_grad` is ∂L/∂W as a [D, C·p·p]
-    /// view ([`ParamViews::grad_as`]).
+    /// Patch embedding (`kernels::patch_embed`: stride = kernel = `patch`, `padding` zeros on
+    /// every side) of `image` [B, C, H, W], which gets no gradient → a new intermediate
+    /// [B, N, D]; `w_grad` is ∂L/∂W as a [D, C·p·p] view ([`ParamViews::grad_as`]).
     #[allow(clippy::too_many_arguments)]
     pub fn patch_embed(
         &mut self,
@@ -401,26 +407,36 @@ impl Tape {
         w_grad: Value,
         b: Param,
         patch: usize,
+        padding: usize,
         name: &str,
     ) -> Result<Value> {
         let s = plan.shape(image).to_vec();
-        if s.len() != 4 || patch == 0 {
+        if s.len() != 4 || patch == 0 || s[2] + 2 * padding < patch || s[3] + 2 * padding < patch {
             return Err(Error::shape(
                 name,
                 "[B, C, H, W] and a patch size",
                 format!("{s:?}"),
             ));
         }
-        let (gh, gw) = crate::kernels::patch_embed::grid_size(s[2], s[3], patch);
+        let (gh, gw) = crate::kernels::patch_embed::grid_size_padded(s[2], s[3], patch, padding);
         let d = plan.shape(w.value)[0];
         let y = plan.temp(name, &[s[0], gh * gw, d])?;
-        crate::kernels::patch_embed::patch_embed(plan, image, w.value, Some(b.value), patch, 0, y)?;
+        crate::kernels::patch_embed::patch_embed(
+            plan,
+            image,
+            w.value,
+            Some(b.value),
+            patch,
+            padding,
+            y,
+        )?;
         self.live.insert(y);
         self.ops.push(Op::PatchEmbed {
             image,
             w_grad,
             b,
             patch,
+            padding,
             y,
         });
         Ok(y)
@@ -480,8 +496,9 @@ impl Tape {
         Ok(y)
     }
 
-    /// `[row | x]` along the token axis: `row` (\[D\] elements) first for every batch item, then
-    /// `x` [B, N, D] → a new intermediate [B, 1 + N, D].
+    /// `[row | x]` along the token axis: `row` (R rows of D: R · D elements, e.g. a cls token or
+    /// WiLoR's 18 MANO query tokens) first for every batch item, then `x` [B, N, D] → a new
+    /// intermediate [B, R + N, D]; `row`'s gradient is summed over the batch.
     pub fn prepend_row(
         &mut self,
         plan: &mut PlanBuilder,
@@ -490,27 +507,33 @@ impl Tape {
         name: &str,
     ) -> Result<Value> {
         let (b, n, d) = batch_dims(plan, x, "token prepend input")?;
-        if plan.shape(row).iter().product::<usize>() != d {
+        let len = plan.shape(row).iter().product::<usize>();
+        if len == 0 || len % d != 0 {
             return Err(Error::shape(
                 name,
-                format!("a [{d}] row"),
+                format!("R rows of {d} (R ≥ 1)"),
                 format!("{:?}", plan.shape(row)),
             ));
         }
-        let y = plan.temp(name, &[b, 1 + n, d])?;
+        let r = len / d;
+        let y = plan.temp(name, &[b, r + n, d])?;
         let first = CopyDesc {
             batch: b,
-            rows: 1,
+            rows: r,
             cols: d,
-            from: Block::default(),
+            from: Block {
+                off: 0,
+                batch_stride: 0,
+                row_stride: d,
+            },
             to: Block {
                 off: 0,
-                batch_stride: (1 + n) * d,
+                batch_stride: (r + n) * d,
                 row_stride: d,
             },
         };
         layout::copy2d(plan, &first, row, y)?;
-        layout::copy2d(plan, &token_rows(b, 1 + n, d, 1, n, true), x, y)?;
+        layout::copy2d(plan, &token_rows(b, r + n, d, r, n, true), x, y)?;
         self.mark(y, &[row, x], false);
         self.ops.push(Op::PrependRow { row, x, y });
         Ok(y)
@@ -567,6 +590,30 @@ impl Tape {
         layout::copy2d(plan, &token_rows(b, t, w, first, count, false), x, y)?;
         self.mark(y, &[x], false);
         self.ops.push(Op::SliceTokens { x, first, y });
+        Ok(y)
+    }
+
+    /// `x`'s elements in order as a new intermediate of `shape` (e.g. the hand views' tokens
+    /// [2B, S, D] in (frame, side) order as each frame's [B, 2S, D]).
+    pub fn reshape(
+        &mut self,
+        plan: &mut PlanBuilder,
+        x: Value,
+        shape: &[usize],
+        name: &str,
+    ) -> Result<Value> {
+        let n: usize = plan.shape(x).iter().product();
+        if shape.iter().product::<usize>() != n {
+            return Err(Error::shape(
+                name,
+                format!("a shape of {n} elements"),
+                format!("{shape:?}"),
+            ));
+        }
+        let y = plan.temp(name, shape)?;
+        layout::copy2d(plan, &CopyDesc::flat(n), x, y)?;
+        self.mark(y, &[x], false);
+        self.ops.push(Op::Reshape { x, y });
         Ok(y)
     }
 
@@ -721,6 +768,7 @@ impl Tape {
                 w_grad,
                 b,
                 patch,
+                padding,
                 y,
             } => {
                 let dy = dy_of(plan, grads, *y)?;
@@ -729,7 +777,7 @@ impl Tape {
                 let (bn, d) = (plan.shape(dy)[0] * plan.shape(dy)[1], plan.shape(dy)[2]);
                 let kk = plan.shape(*w_grad)[1];
                 let cols = plan.temp("patch columns", &[bn, kk])?;
-                crate::kernels::patch_embed::im2col(plan, *image, *patch, 0, cols)?;
+                crate::kernels::patch_embed::im2col(plan, *image, *patch, *padding, cols)?;
                 let dy2 = plan.temp("∂L/∂patch tokens (rows)", &[bn, d])?;
                 layout::copy2d(plan, &CopyDesc::flat(bn * d), dy, dy2)?;
                 linear_backward::linear_backward_weight(plan, dy2, cols, *w_grad, GradMode::Write)?;
@@ -767,14 +815,15 @@ impl Tape {
             Op::PrependRow { row, x, y } => {
                 let dy = dy_of(plan, grads, *y)?;
                 let (b, t, d) = batch_dims(plan, *y, "token prepend output")?;
+                let r = plan.shape(*row).iter().product::<usize>() / d;
                 if need(*x) {
                     let dx = grad_like(plan, *x)?;
-                    layout::copy2d(plan, &token_rows(b, t, d, 1, t - 1, false), dy, dx)?;
+                    layout::copy2d(plan, &token_rows(b, t, d, r, t - r, false), dy, dx)?;
                     add_grad(plan, grads, *x, dx)?;
                 }
                 if need(*row) {
-                    let firsts = plan.temp("∂L/∂(prepended rows)", &[b, d])?;
-                    layout::copy2d(plan, &token_rows(b, t, d, 0, 1, false), dy, firsts)?;
+                    let firsts = plan.temp("∂L/∂(prepended rows)", &[b, r * d])?;
+                    layout::copy2d(plan, &token_rows(b, t, d, 0, r, false), dy, firsts)?;
                     let dr = grad_like(plan, *row)?;
                     linear_backward::linear_backward_bias(plan, firsts, dr, GradMode::Write)?;
                     add_grad(plan, grads, *row, dr)?;
@@ -822,6 +871,16 @@ impl Tape {
                 let dx = grad_like(plan, *x)?;
                 crate::kernels::optim::zero_grads(plan, dx)?;
                 layout::copy2d(plan, &token_rows(b, t, w, *first, count, true), dy, dx)?;
+                add_grad(plan, grads, *x, dx)?;
+            }
+            Op::Reshape { x, y } => {
+                if !need(*x) {
+                    return Ok(());
+                }
+                let dy = dy_of(plan, grads, *y)?;
+                let dx = grad_like(plan, *x)?;
+                let n = plan.shape(*x).iter().product();
+                layout::copy2d(plan, &CopyDesc::flat(n), dy, dx)?;
                 add_grad(plan, grads, *x, dx)?;
             }
             Op::MeanTokens { x, weights, y } => {
