@@ -1,7 +1,8 @@
-//! Training throughput of the frozen-backbone trainer (samples/s of head training, and the
-//! backbone token cache's images/s) on the current adapter, for `tiny-synthetic` (the
-//! embedded default's config: 112-pixel object view, 64 object tokens) and `tiny` (224 px,
-//! 256 tokens, the same widths).
+//! Training throughput (samples/s) of the trainer with frozen backbones, with the object
+//! backbone, the hand backbone or both trained end to end, and the backbone token cache's
+//! images/s, on the current adapter, for `tiny-synthetic` (the embedded default's config:
+//! 56-pixel object view, 16 object tokens) and `tiny` (224 px, 256 tokens, the same widths;
+//! its object backbone cannot train end to end: its grid is interpolated).
 //!
 //! `cargo bench --bench train [-- quick] [-- batches 8,32]`; `HOPGPU_PROFILE=1` adds the
 //! slowest kernels of one step.
@@ -13,6 +14,7 @@ use hopgpu::data::{Generator, SynthConfig};
 use hopgpu::gpu::{DType, Gpu};
 use hopgpu::hand::{synthetic_hand, Side};
 use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+use hopgpu::hopformer::protocol::Frame;
 use hopgpu::hopformer::weights::random_checkpoint;
 use hopgpu::kernels::optim::{AdamWConfig, Schedule};
 use hopgpu::nn::WeightStore;
@@ -44,6 +46,7 @@ fn main() -> hopgpu::Result<()> {
         plain_background: true,
         class_colours: true,
         close_framing: true,
+        egocentric_hands: true,
     };
     let n = 32;
     let synth: Vec<_> = (0..n as u64)
@@ -53,9 +56,15 @@ fn main() -> hopgpu::Result<()> {
         let bytes = random_checkpoint(&c, DType::F32, 0)?;
         let store = WeightStore::from_bytes("random", &bytes)?;
         let model = Hopformer::load(&gpu, &store, None, [&hands[0], &hands[1]], &pool)?;
-        let images: Vec<_> = synth.iter().map(|s| &s.image).collect();
+        let frames: Vec<Frame> = synth
+            .iter()
+            .map(|s| Frame {
+                image: &s.image,
+                hands: s.labels.hand_boxes(),
+            })
+            .collect();
         let t0 = Instant::now();
-        let tokens = cache_tokens(&gpu, &model, &images, 16, &mut |_, _| {})?;
+        let tokens = cache_tokens(&gpu, &model, &frames, 16, &mut |_, _| {})?;
         let cache = n as f64 / t0.elapsed().as_secs_f64();
         let samples: Vec<TokenSample> = synth
             .iter()
@@ -65,13 +74,23 @@ fn main() -> hopgpu::Result<()> {
                     object_tokens: o,
                     frame: hopgpu::kernels::preprocess::pack_rgb8(s.image.as_raw()),
                     hand_tokens: h,
+                    hand_boxes: s.labels.hand_boxes(),
                     labels: LabelRow::from_labels(&s.labels, side as f32)?,
                 })
             })
             .collect::<hopgpu::Result<_>>()?;
         let ht = samples[0].hand_tokens.len() / c.head.hand_dim;
         println!("{}: backbone tokens {cache:.1} images/s", c.name);
-        for (&b, e2e) in batches.iter().flat_map(|b| [(b, false), (b, true)]) {
+        let modes = [
+            ("head (frozen backbones)", false, false),
+            ("head + object backbone", true, false),
+            ("head + hand backbone", false, true),
+            ("head + both backbones", true, true),
+        ];
+        for (&b, (mode, object, hand)) in batches.iter().flat_map(|b| modes.map(|m| (b, m))) {
+            if object && c.object_backbone.image_size != c.object_input {
+                continue;
+            }
             let k = 4;
             let tc = TrainConfig {
                 batch: b,
@@ -86,12 +105,10 @@ fn main() -> hopgpu::Result<()> {
                 }),
                 weight_decay: 0.0,
                 loss: training_loss_weights(),
-                object_backbone: (e2e && c.object_backbone.image_size == c.object_input)
-                    .then_some((side, side)),
+                frame_size: (object || hand).then_some((side, side)),
+                train_object_backbone: object,
+                train_hand_backbone: hand,
             };
-            if e2e && tc.object_backbone.is_none() {
-                continue;
-            }
             let t = Trainer::new(&gpu, &model, &store, ht, tc, None)?;
             let batch: Vec<&TokenSample> = (0..t.samples_per_submit())
                 .map(|i| &samples[i % n])
@@ -105,7 +122,7 @@ fn main() -> hopgpu::Result<()> {
             let secs = t0.elapsed().as_secs_f64() / reps as f64;
             println!(
                 "  batch {b:>3}, {}: {:.1} samples/s ({:.0} ms/step, {} dispatches per {k}-step submit)",
-                if e2e { "head + object backbone" } else { "head (frozen backbones)" },
+                mode,
                 (b * k) as f64 / secs,
                 secs * 1e3 / k as f64,
                 t.dispatch_count()

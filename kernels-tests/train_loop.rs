@@ -9,6 +9,7 @@ use hopgpu::gpu::DType;
 use hopgpu::hand::{synthetic_hand, Side};
 use hopgpu::hopformer::loss::TERM_COUNT;
 use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+use hopgpu::hopformer::protocol::Frame;
 use hopgpu::hopformer::weights::random_checkpoint;
 use hopgpu::kernels::optim::{AdamWConfig, Schedule};
 use hopgpu::nn::WeightStore;
@@ -51,12 +52,19 @@ fn setup(n: usize) -> Setup {
         plain_background: false,
         class_colours: false,
         close_framing: false,
+        egocentric_hands: false,
     };
     let synth: Vec<_> = (0..n as u64)
         .map(|i| gen.sample(1000 + i, &cfg).unwrap())
         .collect();
-    let images: Vec<_> = synth.iter().map(|s| &s.image).collect();
-    let tokens = cache_tokens(g, &model, &images, 4, &mut |_, _| {}).unwrap();
+    let frames: Vec<Frame> = synth
+        .iter()
+        .map(|s| Frame {
+            image: &s.image,
+            hands: s.labels.hand_boxes(),
+        })
+        .collect();
+    let tokens = cache_tokens(g, &model, &frames, 4, &mut |_, _| {}).unwrap();
     let samples = synth
         .iter()
         .zip(tokens)
@@ -64,6 +72,7 @@ fn setup(n: usize) -> Setup {
             object_tokens: o,
             frame: hopgpu::kernels::preprocess::pack_rgb8(s.image.as_raw()),
             hand_tokens: h,
+            hand_boxes: s.labels.hand_boxes(),
             labels: LabelRow::from_labels(&s.labels, SIDE as f32).unwrap(),
         })
         .collect();
@@ -74,7 +83,15 @@ fn setup(n: usize) -> Setup {
     }
 }
 
-fn train_config(lr: f32, steps: u32, k: usize, accumulation: usize, e2e: bool) -> TrainConfig {
+/// Which backbones a test trains end to end.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Backbones {
+    Frozen,
+    Object,
+    Hand,
+}
+
+fn train_config(lr: f32, steps: u32, k: usize, accumulation: usize, e2e: Backbones) -> TrainConfig {
     TrainConfig {
         batch: 4,
         accumulation,
@@ -88,7 +105,9 @@ fn train_config(lr: f32, steps: u32, k: usize, accumulation: usize, e2e: bool) -
         }),
         weight_decay: 0.0,
         loss: training_loss_weights(),
-        object_backbone: e2e.then_some((SIDE, SIDE)),
+        frame_size: (e2e != Backbones::Frozen).then_some((SIDE, SIDE)),
+        train_object_backbone: e2e == Backbones::Object,
+        train_hand_backbone: e2e == Backbones::Hand,
     }
 }
 
@@ -98,15 +117,20 @@ fn hand_tokens(s: &Setup) -> usize {
 
 #[test]
 fn whole_loss_gradient_matches_central_differences_of_the_plan_loss() {
-    whole_loss_gradient(false);
+    whole_loss_gradient(Backbones::Frozen);
 }
 
 #[test]
 fn whole_loss_gradient_with_the_object_backbone_trained() {
-    whole_loss_gradient(true);
+    whole_loss_gradient(Backbones::Object);
 }
 
-fn whole_loss_gradient(e2e: bool) {
+#[test]
+fn whole_loss_gradient_with_the_hand_backbone_trained() {
+    whole_loss_gradient(Backbones::Hand);
+}
+
+fn whole_loss_gradient(e2e: Backbones) {
     let g = gpu();
     let s = setup(4);
     // lr 0: every submit evaluates the loss and its gradient at the same parameters.
@@ -135,33 +159,51 @@ fn whole_loss_gradient(e2e: bool) {
         })
         .collect();
     picks.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (mut got, mut fd) = (Vec::new(), Vec::new());
-    for &(_, i) in picks.iter().take(12) {
-        let h = 1e-3f32 * base[i].abs().max(1.0);
-        let mut p = base.clone();
-        p[i] = base[i] + h;
-        g.write(&t.state.params, &p).unwrap();
-        let up = total(&t);
-        p[i] = base[i] - h;
-        g.write(&t.state.params, &p).unwrap();
-        let down = total(&t);
-        got.push(grads[i]);
-        fd.push(((up - down) / (2.0 * h as f64)) as f32);
-    }
+    let first_head = t
+        .table
+        .segment("head.hand_mlp.fc1.weight", 0)
+        .unwrap()
+        .offset;
+    let fd_of = |indices: &[usize]| -> (Vec<f32>, Vec<f32>) {
+        let (mut got, mut fd) = (Vec::new(), Vec::new());
+        for &i in indices {
+            let h = 1e-3f32 * base[i].abs().max(1.0);
+            let mut p = base.clone();
+            p[i] = base[i] + h;
+            g.write(&t.state.params, &p).unwrap();
+            let up = total(&t);
+            p[i] = base[i] - h;
+            g.write(&t.state.params, &p).unwrap();
+            let down = total(&t);
+            got.push(grads[i]);
+            fd.push(((up - down) / (2.0 * h as f64)) as f32);
+        }
+        (got, fd)
+    };
+    let top: Vec<usize> = picks.iter().take(12).map(|p| p.1).collect();
+    let (got, fd) = fd_of(&top);
     let e = rel_err(&got, &fd);
     assert!(
         e < 2e-2,
-        "whole-loss gradient (object backbone trained: {e2e}) vs central differences: \
+        "whole-loss gradient (trained backbones: {e2e:?}) vs central differences: \
          {e:.2e}\n{got:?}\n{fd:?}"
     );
-    if e2e {
-        // The backbone's parameters are among the checked ones.
-        let first_head = t
-            .table
-            .segment("head.hand_mlp.fc1.weight", 0)
-            .unwrap()
-            .offset;
-        assert!(picks.iter().take(12).any(|&(_, i)| i < first_head));
+    if e2e != Backbones::Frozen {
+        // The trained backbone's own parameters, checked on their own: the 4 segments with
+        // the largest gradients before the head's.
+        let backbone: Vec<usize> = picks
+            .iter()
+            .filter(|p| p.1 < first_head)
+            .take(4)
+            .map(|p| p.1)
+            .collect();
+        assert_eq!(backbone.len(), 4, "{e2e:?}: the backbone has parameters");
+        let (got, fd) = fd_of(&backbone);
+        let e = rel_err(&got, &fd);
+        assert!(
+            e < 5e-2,
+            "{e2e:?} backbone gradient vs central differences: {e:.2e}\n{got:?}\n{fd:?}"
+        );
     }
 }
 
@@ -175,7 +217,7 @@ fn three_hundred_steps_cut_the_loss_by_a_factor_of_four() {
         &s.model,
         &s.store,
         hand_tokens(&s),
-        train_config(2e-3, (k * submits) as u32, k, 2, false),
+        train_config(2e-3, (k * submits) as u32, k, 2, Backbones::Frozen),
         None,
     )
     .unwrap();

@@ -1,5 +1,6 @@
-//! Trains HOPformer's head on the GPU with the backbones frozen, on synthetic renders (or a
-//! synthetic dataset folder), with periodic held-out evaluation. See `--help`.
+//! Trains HOPformer on the GPU — the head, and the backbones end to end or frozen — on
+//! synthetic renders (or a synthetic dataset folder), with periodic held-out evaluation. See
+//! `--help`.
 
 mod plot;
 
@@ -12,6 +13,7 @@ use hopgpu::gpu::{DType, Gpu};
 use hopgpu::hand::{synthetic_hand, Side};
 use hopgpu::hopformer::loss::{TERMS, TERM_COUNT};
 use hopgpu::hopformer::model::{Hopformer, HopformerConfig};
+use hopgpu::hopformer::protocol::Frame;
 use hopgpu::hopformer::weights::random_checkpoint;
 use hopgpu::kernels::optim::{AdamWConfig, Schedule};
 use hopgpu::nn::WeightStore;
@@ -29,14 +31,16 @@ use hopgpu::train::trainer::{
 const USAGE: &str = "\
 usage: train [--train N] [--val N] [--seed S] [--size PX] [--data DIR] [--steps N]
              [--batch B] [--accumulation A] [--steps-per-submit K] [--lr LR] [--warmup W]
-             [--weight-decay L] [--backbone object|frozen] [--full-scenes] [--loss NAME=W]
+             [--weight-decay L] [--backbone both|object|hand|frozen] [--full-scenes]
+             [--loss NAME=W]
              [--eval-every N] [--out DIR] [--resume]
 
 Trains the `tiny-synthetic` HOPformer (tiny, 56-px object view, the synthetic generator's
-fixed camera) on the GPU: the head and, by default, the object backbone (DINOv2) end to end;
-the hand backbone stays frozen at its seeded random initialisation (its tokens are computed
-once per image, as are the object backbone's with --backbone frozen). K AdamW steps (warm-up +
-cosine) run per submit. Training data: N renders of the synthetic generator (seeds from S; the easy scenes
+fixed camera) on the GPU under HOPformer's input protocol (the centre square as the object
+view, one view per hand cut from the sample's hand box): the head and, by default, both
+backbones (DINOv2 and WiLoR's ViT, its MANO query tokens frozen) end to end; a frozen
+backbone's tokens are computed once per image. K AdamW steps (warm-up + cosine) run per
+submit. Training data: N renders of the synthetic generator (seeds from S; the easy scenes
 unless --full-scenes), or a dataset folder written by
 `synth_data --fixed-camera`. The held-out set (renders from seed S + 1) is
 scored with the paper's metrics for the trained model, its random initialisation and a
@@ -59,8 +63,8 @@ and throughput).
   --lr LR              peak learning rate (default 1e-3)
   --warmup W           warm-up steps (default 100)
   --weight-decay L     AdamW's decoupled weight decay on weight matrices (default 0.01)
-  --backbone B         object: train the object backbone with the head (default); frozen:
-                       the head only, on cached tokens
+  --backbone B         which backbones train with the head: both (default), object, hand,
+                       or frozen (the head only, on cached tokens)
   --eval-every N       evaluate every N steps (default: steps / 4; 0 = only at the end)
   --full-scenes        render the generator's full variety: random backgrounds, object colours
                        and framing (default: plain grey background, per-class object colours,
@@ -85,7 +89,8 @@ struct Args {
     warmup: u32,
     weight_decay: f32,
     eval_every: Option<usize>,
-    train_backbone: bool,
+    train_object: bool,
+    train_hand: bool,
     full_scenes: bool,
     object_input: Option<usize>,
     out: PathBuf,
@@ -108,7 +113,8 @@ fn parse(args: &[String]) -> Result<Option<Args>, String> {
         warmup: 100,
         weight_decay: 0.01,
         eval_every: None,
-        train_backbone: true,
+        train_object: true,
+        train_hand: true,
         full_scenes: false,
         object_input: None,
         out: PathBuf::from("out/train"),
@@ -155,10 +161,16 @@ fn parse(args: &[String]) -> Result<Option<Args>, String> {
             "--eval-every" => a.eval_every = Some(num(flag, v)?),
             "--object-input" => a.object_input = Some(num(flag, v)?),
             "--backbone" => {
-                a.train_backbone = match v.as_str() {
-                    "object" => true,
-                    "frozen" => false,
-                    _ => return Err(format!("--backbone: `{v}` is not object or frozen")),
+                (a.train_object, a.train_hand) = match v.as_str() {
+                    "both" => (true, true),
+                    "object" => (true, false),
+                    "hand" => (false, true),
+                    "frozen" => (false, false),
+                    _ => {
+                        return Err(format!(
+                            "--backbone: `{v}` is not both, object, hand or frozen"
+                        ))
+                    }
                 }
             }
             "--out" => a.out = PathBuf::from(v),
@@ -224,6 +236,7 @@ fn render(
         plain_background: easy,
         class_colours: easy,
         close_framing: easy,
+        egocentric_hands: easy,
     };
     let t0 = Instant::now();
     let mut out = Vec::with_capacity(n);
@@ -329,8 +342,14 @@ fn run(a: Args) -> Result<(), String> {
         ));
     }
     let t0 = Instant::now();
-    let images: Vec<&image::RgbImage> = train.iter().map(|s| &s.0).collect();
-    let tokens = cache_tokens(&gpu, &model, &images, 16, &mut |d, n| {
+    let frames: Vec<Frame> = train
+        .iter()
+        .map(|(im, l)| Frame {
+            image: im,
+            hands: l.hand_boxes(),
+        })
+        .collect();
+    let tokens = cache_tokens(&gpu, &model, &frames, 16, &mut |d, n| {
         if d % 160 == 0 || d == n {
             eprint!(
                 "\r  backbone tokens {d}/{n} ({:.1} img/s)",
@@ -347,12 +366,13 @@ fn run(a: Args) -> Result<(), String> {
         .map(|((im, l), (o, h))| {
             Ok(TokenSample {
                 object_tokens: o,
-                frame: if a.train_backbone {
+                frame: if a.train_object || a.train_hand {
                     hopgpu::kernels::preprocess::pack_rgb8(im.as_raw())
                 } else {
                     Vec::new()
                 },
                 hand_tokens: h,
+                hand_boxes: l.hand_boxes(),
                 labels: LabelRow::from_labels(l, side as f32).map_err(err)?,
             })
         })
@@ -377,11 +397,14 @@ fn run(a: Args) -> Result<(), String> {
             }
             w
         },
-        object_backbone: a.train_backbone.then_some((side as usize, side as usize)),
+        frame_size: (a.train_object || a.train_hand).then_some((side as usize, side as usize)),
+        train_object_backbone: a.train_object,
+        train_hand_backbone: a.train_hand,
     };
     let ckpt = a.out.join("checkpoint.safetensors");
     let (resume, mut progress) = if a.resume {
-        let (_, groups) = head_layout(&config, a.weight_decay, a.train_backbone).map_err(err)?;
+        let (_, groups) =
+            head_layout(&config, a.weight_decay, a.train_object, a.train_hand).map_err(err)?;
         let (s, p) = checkpoint::load(&ckpt, &gpu, &tc.optimiser(), &groups).map_err(err)?;
         (Some(s), p)
     } else {

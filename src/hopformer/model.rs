@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::bounds::{MAX_CLASSES, MAX_IMAGE_SIDE, MAX_PARAMETERS};
 use super::dinov2::{Dinov2, Dinov2Config};
 use super::head::{HeadConfig, HeadOutputs, HopformerHead, TOKEN_HEADS};
-use super::protocol::{hand_square, hand_view_rect, Frame, Intrinsics, PlanSpec, Protocol};
+use super::protocol::{hand_view_crops, hand_view_rect, Frame, Intrinsics, PlanSpec, Protocol};
 use super::wilor::{WilorVit, WilorVitConfig};
 use crate::error::{Error, FieldCheck, Result};
 use crate::gpu::{Gpu, Plan, PlanBuilder, Tensor, Value};
@@ -243,6 +243,11 @@ impl Hopformer {
     /// The right and left hand models the outputs are posed with (training reuses them).
     pub fn mano_layers(&self) -> &[ManoLayer; 2] {
         &self.mano
+    }
+
+    /// The loaded hand backbone (training reads its load-time MANO query tokens).
+    pub fn hand_backbone(&self) -> &WilorVit {
+        &self.hand
     }
 
     /// Compiles the forward for a `width × height` image and a square crop `(x0, y0, side)`
@@ -578,24 +583,8 @@ impl InferencePlan {
         }
         if let Protocol::Hopformer { hand_box_scale, .. } = self.spec.protocol {
             let (hh, hw) = self.hand_view;
-            let mut crops = Vec::with_capacity(2 * frames.len());
-            for (t, f) in frames.iter().enumerate() {
-                for (side, name) in ["right", "left"].iter().enumerate() {
-                    let rect = match f.hands[side] {
-                        Some(b) => {
-                            let sq = hand_square(b, hand_box_scale, &format!("frame {t}: {name}"))?;
-                            Some(hand_view_rect(sq, hh, hw))
-                        }
-                        None => None,
-                    };
-                    crops.push(BoxCrop {
-                        image: t,
-                        rect,
-                        mirror: side == 1,
-                        blur_sigma: 0.0,
-                    });
-                }
-            }
+            let hands: Vec<_> = frames.iter().map(|f| f.hands).collect();
+            let crops = hand_view_crops(&hands, hand_box_scale, hh, hw)?;
             let table = preprocess::pack_boxes(&self.hand_crop, &crops)?;
             gpu.write(&self.hand_boxes, &table)?;
         }
@@ -699,24 +688,7 @@ pub fn cpu_forward_frame(
             blur_sigma: 0.0,
         }],
         Protocol::Hopformer { hand_box_scale, .. } => {
-            let mut v = Vec::new();
-            for (i, name) in ["right", "left"].iter().enumerate() {
-                let rect = match hands[i] {
-                    Some(b) => Some(hand_view_rect(
-                        hand_square(b, hand_box_scale, name)?,
-                        hh,
-                        hw,
-                    )),
-                    None => None,
-                };
-                v.push(BoxCrop {
-                    image: 0,
-                    rect,
-                    mirror: i == 1,
-                    blur_sigma: 0.0,
-                });
-            }
-            v
+            hand_view_crops(&[hands], hand_box_scale, hh, hw)?
         }
     };
     let hand_px = pre::crop_boxes_normalize(&hand_desc, rgb, &crops);

@@ -21,6 +21,7 @@
 //!   square's centre, which gives the same translations as the shared crop.
 
 use crate::error::{Error, Result};
+use crate::kernels::preprocess::BoxCrop;
 
 /// Pinhole intrinsics in pixels (OpenCV convention: x right, y down).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -219,6 +220,37 @@ pub fn hand_square(b: HandBox, scale: f32, side_name: &str) -> Result<(f32, f32,
     let side = scale * (x1 - x0).max(y1 - y0);
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     Ok((cx - side / 2.0, cy - side / 2.0, side))
+}
+
+/// The hand views of frames under [`Protocol::Hopformer`]: for frame `t`'s right then left
+/// hand, the crop of [`hand_view_rect`] of its [`hand_square`] (the left mirrored; a missing
+/// hand `rect: None`, an all-zero view) — `2 · hands.len()` crops in (frame, side) order, the
+/// order whose hand tokens are each frame's right tokens then its left tokens.
+pub fn hand_view_crops(
+    hands: &[[Option<HandBox>; 2]],
+    scale: f32,
+    img_h: usize,
+    img_w: usize,
+) -> Result<Vec<BoxCrop>> {
+    let mut crops = Vec::with_capacity(2 * hands.len());
+    for (t, pair) in hands.iter().enumerate() {
+        for (side, name) in ["right", "left"].iter().enumerate() {
+            let rect = match pair[side] {
+                Some(b) => {
+                    let sq = hand_square(b, scale, &format!("frame {t}: {name}"))?;
+                    Some(hand_view_rect(sq, img_h, img_w))
+                }
+                None => None,
+            };
+            crops.push(BoxCrop {
+                image: t,
+                rect,
+                mirror: side == 1,
+                blur_sigma: 0.0,
+            });
+        }
+    }
+    Ok(crops)
 }
 
 /// The hand backbone's view of a square crop: its central `img_w` of `img_h` columns, as a

@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Gpu, PlanBuilder, Tensor};
 use crate::hand::model::NUM_VERTS;
 use crate::hopformer::loss::{Hand, Masks, Object, Sample};
+use crate::hopformer::protocol::HandBox;
 use crate::kernels::rotations::cpu as rot;
 
 /// One hand's labels: present flag, 16 joint rotations (row-major, global orientation first),
@@ -124,8 +125,11 @@ pub struct TokenSample {
     /// The frame as packed RGB8 words (`kernels::preprocess::pack_rgb8`), for training the
     /// object backbone; empty otherwise.
     pub frame: Vec<f32>,
-    /// Hand tokens [S · hand_dim].
+    /// Hand tokens [S · hand_dim] (unused when the hand backbone is trained).
     pub hand_tokens: Vec<f32>,
+    /// The hand boxes (right, left; pixels of `frame`) the hand views are cut from when the
+    /// hand backbone is trained; `None`: the hand is not in the frame.
+    pub hand_boxes: [Option<HandBox>; 2],
     /// Labels.
     pub labels: LabelRow,
 }
@@ -133,12 +137,17 @@ pub struct TokenSample {
 /// The device tensors of one micro-batch of B samples.
 pub struct BatchTensors {
     batch: usize,
+    cached_object: bool,
+    cached_hands: bool,
     /// Frames, packed RGB8 [B · W · H] words (one word when the backbone is frozen).
     pub frames: Tensor,
     /// Object tokens [B, T, object_dim].
     pub object_tokens: Tensor,
     /// Hand tokens [B, S, hand_dim].
     pub hand_tokens: Tensor,
+    /// The hand views' crop table [2B, `BOX_WORDS`] (right, left per sample), written by the
+    /// trainer when the hand backbone is trained.
+    pub hand_boxes: Tensor,
     hands: [[Tensor; 6]; 2],
     present: [Tensor; 2],
     joints: [Tensor; 2],
@@ -153,15 +162,18 @@ pub struct BatchTensors {
 }
 
 impl BatchTensors {
-    /// Allocates the tensors for `batch` samples with `t` × `object_dim` object tokens and
-    /// `s` × `hand_dim` hand tokens.
+    /// Allocates the tensors for `batch` samples with cached object tokens `object` =
+    /// `Some((t, object_dim))` and cached hand tokens `hands` = `Some((s, hand_dim))` (`None`:
+    /// that backbone is trained from the frames, of `frame_pixels` pixels each).
     pub fn new(
         gpu: &Gpu,
         batch: usize,
-        (t, object_dim): (usize, usize),
-        (s, hand_dim): (usize, usize),
+        object: Option<(usize, usize)>,
+        hands: Option<(usize, usize)>,
         frame_pixels: usize,
     ) -> Result<BatchTensors> {
+        let (t, object_dim) = object.unwrap_or((1, 1));
+        let (s, hand_dim) = hands.unwrap_or((1, 1));
         let b = batch;
         let z = |name: &str, shape: &[usize]| gpu.zeros(name, shape);
         let hand = |side: &str| -> Result<[Tensor; 6]> {
@@ -176,9 +188,15 @@ impl BatchTensors {
         };
         Ok(BatchTensors {
             batch,
+            cached_object: object.is_some(),
+            cached_hands: hands.is_some(),
             frames: z("frames (packed RGB8)", &[(b * frame_pixels).max(1)])?,
             object_tokens: z("object tokens", &[b, t, object_dim])?,
             hand_tokens: z("hand tokens", &[b, s, hand_dim])?,
+            hand_boxes: z(
+                "hand view boxes",
+                &[2 * b, crate::kernels::preprocess::BOX_WORDS],
+            )?,
             hands: [hand("right")?, hand("left")?],
             present: [z("right present", &[b])?, z("left present", &[b])?],
             joints: [z("right joints", &[b, 21])?, z("left joints", &[b, 21])?],
@@ -228,10 +246,13 @@ impl BatchTensors {
                 ));
             }
             gpu.write(&self.frames, &frames)?;
-        } else {
+        }
+        if self.cached_object {
             gpu.write(&self.object_tokens, &cat(&|s| s.object_tokens.clone()))?;
         }
-        gpu.write(&self.hand_tokens, &cat(&|s| s.hand_tokens.clone()))?;
+        if self.cached_hands {
+            gpu.write(&self.hand_tokens, &cat(&|s| s.hand_tokens.clone()))?;
+        }
         for side in 0..2 {
             let h = &self.hands[side];
             gpu.write(&h[0], &cat(&|s| s.labels.hands[side].pose.clone()))?;

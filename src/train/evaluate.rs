@@ -53,7 +53,7 @@ use crate::gpu::Gpu;
 use crate::hand::{forward_cpu, HandPose, ManoModel, Side};
 use crate::hopformer::model::Hopformer;
 use crate::hopformer::output::{FramePrediction, HandPrediction};
-use crate::hopformer::protocol::{centre_square, Frame, PlanSpec, Protocol};
+use crate::hopformer::protocol::{Frame, PlanSpec, Protocol};
 use crate::hopformer::video::{to_prediction, SequenceRunner};
 use crate::kernels::object_pose::{cpu::pose as pose_object, Hinge};
 use crate::kernels::rotations::cpu as rot;
@@ -63,6 +63,7 @@ use crate::metrics::evaluate::{evaluate_sequence, EvalConfig};
 use crate::metrics::frames::Frames;
 use crate::object::template::PART_TOP;
 use crate::object::{Category, Template, TemplatePool};
+use crate::train::trainer::HAND_BOX_SCALE;
 
 /// One held-out sample: its image and labels (synthetic samples made with
 /// `SynthConfig { fixed_camera: true, .. }` for a model trained so).
@@ -208,8 +209,9 @@ pub fn named_classes(pool: &TemplatePool, names: &[String]) -> Result<Vec<Object
 }
 
 /// Runs `model` on every sample, `batch` frames per submit (a short last batch is padded),
-/// under [`Protocol::SharedCrop`] with the centred square as the crop (the whole image for a
-/// square one) — the protocol of training's token cache.
+/// under [`Protocol::Hopformer`] with each sample's labelled hand boxes (scale
+/// [`HAND_BOX_SCALE`], the frame's centre square as the object view) — the protocol of
+/// training.
 pub fn predict_model(
     gpu: &Gpu,
     model: &Hopformer,
@@ -234,8 +236,9 @@ pub fn predict_model(
         width: w as usize,
         height: h as usize,
         batch: batch.clamp(1, samples.len()),
-        protocol: Protocol::SharedCrop {
-            crop: centre_square(w as usize, h as usize),
+        protocol: Protocol::Hopformer {
+            intrinsics: None,
+            hand_box_scale: HAND_BOX_SCALE,
         },
     };
     let runner = SequenceRunner::new(gpu, model, &spec)?;
@@ -245,7 +248,7 @@ pub fn predict_model(
             .iter()
             .map(|s| Frame {
                 image: s.image,
-                hands: [None, None],
+                hands: s.labels.hand_boxes(),
             })
             .collect();
         out.extend(runner.run(gpu, &frames)?);

@@ -1,6 +1,8 @@
-//! HOPformer training with the backbones frozen (the mode JointTransformer trains its head
-//! in): the backbones' tokens are computed once per image ([`cache_tokens`]) and the head is
-//! trained on them. One plan records `steps_per_submit` optimisation steps of
+//! HOPformer training: with the backbones frozen (the mode JointTransformer trains its head
+//! in) their tokens are computed once per image ([`cache_tokens`]) and the head is trained on
+//! them; either backbone can instead be trained end to end from the frames (the object view cut
+//! on the GPU from the centre square, the hand views from each sample's hand boxes — HOPformer's
+//! protocol, as inference's `Protocol::Hopformer` with [`HAND_BOX_SCALE`]). One plan records `steps_per_submit` optimisation steps of
 //! `accumulation` micro-batches each — head forward on the [`Tape`], the output chain
 //! (`train::outputs`), the loss (`hopformer::loss`), the chain's backward, the tape's backward
 //! into the flat gradient tensor, and AdamW with its schedule — and one submit runs them all;
@@ -61,10 +63,16 @@ pub struct TrainConfig {
     pub weight_decay: f32,
     /// The loss weights.
     pub loss: LossWeights,
-    /// `Some((width, height))`: train the object backbone (DINOv2) end to end on frames of
-    /// that size (each sample's `frame`, the whole square image as the object view); `None`:
-    /// frozen, from the cached tokens.
-    pub object_backbone: Option<(usize, usize)>,
+    /// `Some((width, height))`: samples carry their frames (`TokenSample::frame`) of that
+    /// size, which the backbones trained end to end read; `None`: no frames (both frozen).
+    pub frame_size: Option<(usize, usize)>,
+    /// Train the object backbone (DINOv2) end to end on the frames' centre squares; `false`:
+    /// frozen, from the cached object tokens.
+    pub train_object_backbone: bool,
+    /// Train the hand backbone (WiLoR's ViT, its MANO query tokens frozen; `train::wilor`) end
+    /// to end on the hand views of the samples' boxes; `false`: frozen, from the cached hand
+    /// tokens.
+    pub train_hand_backbone: bool,
 }
 
 impl TrainConfig {
@@ -94,24 +102,41 @@ impl TrainConfig {
                 self.weight_decay
             )));
         }
+        if (self.train_object_backbone || self.train_hand_backbone) && self.frame_size.is_none() {
+            return Err(Error::Invalid(
+                "training config: training a backbone end to end needs frame_size".into(),
+            ));
+        }
         self.loss.validate()?;
         self.adamw.check()
     }
 }
 
+/// Side of a hand view's square / the hand box's longer side, in training, its token cache and
+/// its evaluation (inference's `--hand-box-scale` default): 1, the box letterboxed.
+pub const HAND_BOX_SCALE: f32 = 1.0;
+
+/// Prefix of the hand backbone's tensors in a HOPformer checkpoint.
+pub const HAND_BACKBONE_PREFIX: &str = "hand_backbone.";
+
 /// Prefix of the object backbone's tensors in a HOPformer checkpoint.
 pub const OBJECT_BACKBONE_PREFIX: &str = "object_backbone.";
 
-/// The parameter table of the trained parts (the head; the object backbone first when
-/// `object_backbone`) and its AdamW groups (decay on weight matrices only).
+/// The parameter table of the trained parts (the object backbone when `object_backbone`,
+/// the hand backbone when `hand_backbone`, then the head) and its AdamW groups (decay on
+/// weight matrices only).
 pub fn head_layout(
     c: &HopformerConfig,
     weight_decay: f32,
     object_backbone: bool,
+    hand_backbone: bool,
 ) -> Result<(ParamTable, Vec<ParamGroup>)> {
     let mut table = ParamTable::new();
     if object_backbone {
         super::dinov2::dinov2_table(&c.object_backbone, OBJECT_BACKBONE_PREFIX, &mut table)?;
+    }
+    if hand_backbone {
+        super::wilor::wilor_table(&c.hand_backbone, HAND_BACKBONE_PREFIX, &mut table)?;
     }
     head_table(&c.head, HEAD_PREFIX, &mut table)?;
     let segs = table.segments();
@@ -132,43 +157,41 @@ pub fn head_layout(
     Ok((table, groups))
 }
 
-/// The backbones' tokens of each image under the shared-crop protocol with the whole image as
-/// the crop (square images), `batch` images per submit: (object tokens, hand tokens) per image.
+/// The backbones' tokens of each frame under HOPformer's protocol (the centre square as the
+/// object view, one view per hand from the frame's hand boxes at [`HAND_BOX_SCALE`], a missing
+/// hand an all-zero view), `batch` frames per submit: (object tokens [T · object_dim], hand
+/// tokens [2 · S · hand_dim], right's then left's) per frame. Every frame must have the first
+/// one's size.
 pub fn cache_tokens(
     gpu: &Gpu,
     model: &Hopformer,
-    images: &[&image::RgbImage],
+    frames: &[Frame],
     batch: usize,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<(Vec<f32>, Vec<f32>)>> {
-    let Some(first) = images.first() else {
+    let Some(first) = frames.first() else {
         return Ok(Vec::new());
     };
-    let (w, h) = first.dimensions();
+    let (w, h) = first.image.dimensions();
     let spec = PlanSpec {
         width: w as usize,
         height: h as usize,
-        batch: batch.clamp(1, images.len()),
-        protocol: Protocol::SharedCrop {
-            crop: crate::hopformer::protocol::centre_square(w as usize, h as usize),
+        batch: batch.clamp(1, frames.len()),
+        protocol: Protocol::Hopformer {
+            intrinsics: None,
+            hand_box_scale: HAND_BOX_SCALE,
         },
     };
     let plan = model.plan_with(gpu, &spec)?;
-    let mut out = Vec::with_capacity(images.len());
+    let mut out = Vec::with_capacity(frames.len());
     let b = spec.batch;
-    for start in (0..images.len()).step_by(b) {
-        let mut frames: Vec<Frame> = images[start..(start + b).min(images.len())]
-            .iter()
-            .map(|im| Frame {
-                image: im,
-                hands: [None, None],
-            })
-            .collect();
-        let real = frames.len();
-        while frames.len() < b {
-            frames.push(frames[0]);
+    for start in (0..frames.len()).step_by(b) {
+        let mut chunk: Vec<Frame> = frames[start..(start + b).min(frames.len())].to_vec();
+        let real = chunk.len();
+        while chunk.len() < b {
+            chunk.push(chunk[0]);
         }
-        plan.set_frames(gpu, &frames)?;
+        plan.set_frames(gpu, &chunk)?;
         plan.plan.run(gpu)?;
         let o = plan.read(gpu, plan.values.object_tokens)?;
         let ht = plan.read(gpu, plan.values.hand_tokens)?;
@@ -179,7 +202,7 @@ pub fn cache_tokens(
                 ht[i * hn..(i + 1) * hn].to_vec(),
             ));
         }
-        progress(out.len(), images.len());
+        progress(out.len(), frames.len());
     }
     Ok(out)
 }
@@ -197,15 +220,18 @@ pub struct Trainer {
     _accumulators: Vec<Tensor>,
     _mean_weights: Tensor,
     _boxes: Option<Tensor>,
+    hand_crop: Option<BoxCropDesc>,
     batches: Vec<BatchTensors>,
     plan: Plan,
     terms: Vec<Value>,
 }
 
 impl Trainer {
-    /// Compiles the job for `model`'s head with its current weights (`init`, the model's
-    /// checkpoint) or from a resumed optimiser state (`train::checkpoint::load`); samples carry `hand_tokens`
-    /// hand tokens each (what [`cache_tokens`] gives: `hand_tokens.len() / hand_dim`).
+    /// Compiles the job for `model`'s trained parts with their current weights (`init`, the
+    /// model's checkpoint) or from a resumed optimiser state (`train::checkpoint::load`);
+    /// samples carry `hand_tokens` hand tokens each (what [`cache_tokens`] gives:
+    /// `hand_tokens.len() / hand_dim`; with the hand backbone trained, the two views' tokens,
+    /// 2 · its `tokens()`).
     pub fn new(
         gpu: &Gpu,
         model: &Hopformer,
@@ -216,8 +242,19 @@ impl Trainer {
     ) -> Result<Trainer> {
         config.check()?;
         let c = &model.config;
-        let (table, groups) =
-            head_layout(c, config.weight_decay, config.object_backbone.is_some())?;
+        let (table, groups) = head_layout(
+            c,
+            config.weight_decay,
+            config.train_object_backbone,
+            config.train_hand_backbone,
+        )?;
+        if config.train_hand_backbone && hand_tokens != 2 * c.hand_backbone.tokens() {
+            return Err(Error::shape(
+                "hand tokens per sample (training the hand backbone: right and left views)",
+                format!("{}", 2 * c.hand_backbone.tokens()),
+                format!("{hand_tokens}"),
+            ));
+        }
         let adamw = config.optimiser();
         let state = match resume {
             None => {
@@ -243,14 +280,14 @@ impl Trainer {
         let mean_weights = gpu.upload("token mean weights", &[t], &vec![1.0 / t as f32; t])?;
         let res = c.object_input as f32;
         let micro = config.steps_per_submit * config.accumulation;
-        let frame_pixels = config.object_backbone.map_or(0, |(w, h)| w * h);
+        let frame_pixels = config.frame_size.map_or(0, |(w, h)| w * h);
         let batches = (0..micro)
             .map(|_| {
                 BatchTensors::new(
                     gpu,
                     config.batch,
-                    (t, c.head.object_dim),
-                    (hand_tokens, c.head.hand_dim),
+                    (!config.train_object_backbone).then_some((t, c.head.object_dim)),
+                    (!config.train_hand_backbone).then_some((hand_tokens, c.head.hand_dim)),
                     frame_pixels,
                 )
             })
@@ -259,7 +296,7 @@ impl Trainer {
         // `object_input`², as the inference plan's shared crop.
         let b = config.batch;
         let s = c.object_input;
-        let crop = match config.object_backbone {
+        let crop = match config.frame_size.filter(|_| config.train_object_backbone) {
             Some((w, h)) => {
                 if c.object_backbone.image_size != s {
                     return Err(Error::Invalid(format!(
@@ -288,6 +325,24 @@ impl Trainer {
             }
             None => None,
         };
+        // The hand views: each sample's right and left crops from its boxes (written per
+        // submit), as inference's `Protocol::Hopformer` cuts them.
+        let (hh, hw) = (c.hand_backbone.img_h, c.hand_backbone.img_w);
+        let hand_crop = match config.frame_size.filter(|_| config.train_hand_backbone) {
+            Some((w, h)) => {
+                let desc = BoxCropDesc::imagenet(w, h, b, 2 * b, hh, hw);
+                desc.validate()?;
+                Some(desc)
+            }
+            None => None,
+        };
+        let mano_tokens = match (
+            config.train_hand_backbone,
+            model.hand_backbone().mano_query_tokens(),
+        ) {
+            (true, Some(m)) => Some(m.clone()),
+            _ => None,
+        };
         let frame_k = [c.focal_length, c.focal_length, res / 2.0, res / 2.0];
         let chain = OutputChain {
             mano: [&model.mano_layers()[0], &model.mano_layers()[1]],
@@ -308,8 +363,33 @@ impl Trainer {
             let mut summed: Option<Value> = None;
             for a in 0..config.accumulation {
                 let bt = &batches[step * config.accumulation + a];
-                let hv = plan.external(&bt.hand_tokens);
                 let mut tape = Tape::new();
+                let hv = match &hand_crop {
+                    None => plan.external(&bt.hand_tokens),
+                    Some(desc) => {
+                        let (img, bx) = (plan.external(&bt.frames), plan.external(&bt.hand_boxes));
+                        let px = plan.temp("hand_pixels", &[2 * b, 3, hh, hw])?;
+                        preprocess::crop_boxes_normalize(&mut plan, desc, img, bx, px)?;
+                        let mt = mano_tokens.as_ref().map(|m| plan.external(m));
+                        let per_view = super::wilor::record_wilor(
+                            &mut plan,
+                            &mut tape,
+                            &views,
+                            &c.hand_backbone,
+                            HAND_BACKBONE_PREFIX,
+                            px,
+                            mt,
+                        )?;
+                        // [2B, S, D] in (sample, side) order is each sample's [right | left].
+                        let n = c.hand_backbone.tokens();
+                        tape.reshape(
+                            &mut plan,
+                            per_view,
+                            &[b, 2 * n, c.hand_backbone.dim],
+                            "hand_tokens (right | left)",
+                        )?
+                    }
+                };
                 let ov = match &crop {
                     None => plan.external(&bt.object_tokens),
                     Some((desc, boxes)) => {
@@ -371,6 +451,7 @@ impl Trainer {
             _accumulators: accumulators,
             _mean_weights: mean_weights,
             _boxes: crop.map(|c| c.1),
+            hand_crop,
             batches,
             plan,
             terms,
@@ -399,6 +480,16 @@ impl Trainer {
         }
         for (bt, chunk) in self.batches.iter().zip(samples.chunks(self.config.batch)) {
             bt.write(gpu, chunk)?;
+            if let Some(desc) = &self.hand_crop {
+                let hands: Vec<_> = chunk.iter().map(|s| s.hand_boxes).collect();
+                let crops = crate::hopformer::protocol::hand_view_crops(
+                    &hands,
+                    HAND_BOX_SCALE,
+                    desc.out_h,
+                    desc.out_w,
+                )?;
+                gpu.write(&bt.hand_boxes, &pack_boxes(desc, &crops)?)?;
+            }
         }
         self.plan.run(gpu)?;
         self.terms
