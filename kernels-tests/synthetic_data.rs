@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use hopgpu::data::synthetic::{sample_seed, SEG_BACKGROUND, SEG_LEFT, SEG_OBJECT, SEG_RIGHT};
 use hopgpu::data::{read_index, read_sample, write_dataset, write_sample, Generator, SynthConfig};
-use hopgpu::hand::{forward_cpu, HandPose, Side};
+use hopgpu::hand::{forward_cpu, synthetic_hand, HandPose, Side};
 use hopgpu::object::template::PART_TOP;
 
 fn tmp(name: &str) -> PathBuf {
@@ -29,6 +29,7 @@ const CFG: SynthConfig = SynthConfig {
     plain_background: false,
     class_colours: false,
     close_framing: false,
+    egocentric_hands: false,
 };
 
 fn project(k: [f32; 4], p: [f32; 3]) -> [f64; 2] {
@@ -373,6 +374,7 @@ fn bad_inputs_are_errors_naming_the_field() {
                 plain_background: false,
                 class_colours: false,
                 close_framing: false,
+                egocentric_hands: false,
             },
             "width",
         ),
@@ -384,6 +386,7 @@ fn bad_inputs_are_errors_naming_the_field() {
                 plain_background: false,
                 class_colours: false,
                 close_framing: false,
+                egocentric_hands: false,
             },
             "height",
         ),
@@ -611,5 +614,63 @@ fn easy_scene_options_change_only_what_they_name() {
     assert!(
         small_without >= 4,
         "without close framing only {small_without} small scenes"
+    );
+}
+
+#[test]
+fn egocentric_hands_stay_within_their_spread_of_the_egocentric_orientation() {
+    use hopgpu::data::synthetic::{egocentric_orientation, EGOCENTRIC_SPREAD_RAD};
+    use hopgpu::kernels::rotations::cpu as rot;
+    let g = generator();
+    let base = SynthConfig {
+        fixed_camera: true,
+        ..CFG
+    };
+    let ego = SynthConfig {
+        egocentric_hands: true,
+        ..base
+    };
+    let models = [synthetic_hand(Side::Right), synthetic_hand(Side::Left)];
+    let angle = |a: &[f64; 9], b: &[f64; 9]| -> f64 {
+        // The angle of aᵀb.
+        let tr: f64 = (0..3)
+            .map(|i| (0..3).map(|k| a[k * 3 + i] * b[k * 3 + i]).sum::<f64>())
+            .sum();
+        ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos()
+    };
+    let (mut near_random, mut near_ego) = (0usize, 0usize);
+    for seed in 0..24u64 {
+        let a = g.sample(seed, &base).unwrap();
+        let e = g.sample(seed, &ego).unwrap();
+        // The same class and articulation: the option changes the hands' orientation only.
+        assert_eq!(a.labels.object.class, e.labels.object.class, "seed {seed}");
+        assert_eq!(a.labels.object.articulation, e.labels.object.articulation);
+        // The first hand placed: the right one when present.
+        let (h, side) = if e.labels.right.present {
+            (&e.labels.right, 0)
+        } else {
+            (&e.labels.left, 1)
+        };
+        let (h0, _) = if a.labels.right.present {
+            (&a.labels.right, 0)
+        } else {
+            (&a.labels.left, 1)
+        };
+        let m = |aa: &[f32]| rot::axis_angle_to_matrix([aa[0] as f64, aa[1] as f64, aa[2] as f64]);
+        let target = egocentric_orientation(&models[side], [Side::Right, Side::Left][side]);
+        let d = angle(&m(&h.global_orient), &target);
+        assert!(
+            d <= EGOCENTRIC_SPREAD_RAD + 1e-3,
+            "seed {seed}: {:.1}° from the egocentric orientation",
+            d.to_degrees()
+        );
+        near_ego += (d < EGOCENTRIC_SPREAD_RAD) as usize;
+        near_random += (angle(&m(&h0.global_orient), &target) < EGOCENTRIC_SPREAD_RAD) as usize;
+    }
+    // Without the option the orientations are uniform: few fall inside a 45° ball (≈ 5 %).
+    assert_eq!(near_ego, 24);
+    assert!(
+        near_random <= 8,
+        "{near_random} of 24 uniform orientations within 45°"
     );
 }

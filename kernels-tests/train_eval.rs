@@ -23,6 +23,7 @@ const CFG: SynthConfig = SynthConfig {
     plain_background: false,
     class_colours: false,
     close_framing: false,
+    egocentric_hands: false,
 };
 
 /// Six samples of seeds 0..6 and the first articulated one of seeds 100.., so that AAE has a

@@ -10,6 +10,7 @@ use hopgpu::data::{write_dataset, Generator, SynthConfig};
 
 const USAGE: &str = "\
 usage: synth_data [--count N] [--seed S] [--size W[xH]] [--fixed-camera] [--plain-background]
+                  [--class-colours] [--close-framing] [--egocentric-hands]
                   [--out DIR]
 
 Renders N samples (one or two synthetic hands grasping a random pool object, random camera,
@@ -25,7 +26,9 @@ index.json and hand_boxes.json (the form `infer --hand-boxes` reads). Format: sr
   --plain-background  a plain grey background instead of the random ones
   --class-colours     each class's object in its own colour instead of random ones
   --close-framing     the scene fills 56–90 % of the shorter side
-                (the embedded default model's training data: all four options)
+  --egocentric-hands  hands turned at most 45° from an egocentric orientation (fingers
+                forward, palm inwards) instead of uniformly random ones
+                (the embedded default model's training data: all five options)
   --out DIR     output folder (default out/synth)";
 
 struct Args {
@@ -36,6 +39,7 @@ struct Args {
     plain_background: bool,
     class_colours: bool,
     close_framing: bool,
+    egocentric_hands: bool,
     out: PathBuf,
 }
 
@@ -48,6 +52,7 @@ fn parse(args: &[String]) -> Result<Option<Args>, String> {
         plain_background: false,
         class_colours: false,
         close_framing: false,
+        egocentric_hands: false,
         out: PathBuf::from("out/synth"),
     };
     let mut i = 0;
@@ -65,6 +70,7 @@ fn parse(args: &[String]) -> Result<Option<Args>, String> {
             "--plain-background" => Some(&mut a.plain_background),
             "--class-colours" => Some(&mut a.class_colours),
             "--close-framing" => Some(&mut a.close_framing),
+            "--egocentric-hands" => Some(&mut a.egocentric_hands),
             _ => None,
         };
         if let Some(on) = switch {
@@ -124,6 +130,7 @@ fn main() -> ExitCode {
         plain_background: a.plain_background,
         class_colours: a.class_colours,
         close_framing: a.close_framing,
+        egocentric_hands: a.egocentric_hands,
     };
     let run = || -> hopgpu::Result<()> {
         let generator = Generator::synthetic()?;

@@ -176,6 +176,7 @@ pub fn read_index(dir: &Path) -> Result<DatasetIndex> {
         plain_background: false,
         class_colours: false,
         close_framing: false,
+        egocentric_hands: false,
     }
     .check()
     .map_err(|e| Error::format(&what, e.to_string()))?;

@@ -83,7 +83,19 @@ pub struct SynthConfig {
     /// scene's size), instead of a depth of 0.35–0.8 m, where a scene can be a quarter of the
     /// frame.
     pub close_framing: bool,
+    /// Egocentric hand orientations: the first hand's global orientation is
+    /// [`egocentric_orientation`] (fingers forward and a little up, the palm turned inwards —
+    /// towards the image centre — and a little down, as a head-mounted camera sees a hand
+    /// holding something) turned by the seed's uniformly random rotation with its angle scaled
+    /// from [0, π] to [0, [`EGOCENTRIC_SPREAD_RAD`]] (the same draw, so nothing else of the seed
+    /// changes), instead of that uniformly random rotation itself. The second hand still faces
+    /// the object from the other side (± 30°).
+    pub egocentric_hands: bool,
 }
+
+/// The largest turn (radians) of [`SynthConfig::egocentric_hands`] away from the egocentric
+/// orientation: 45°.
+pub const EGOCENTRIC_SPREAD_RAD: f64 = std::f64::consts::FRAC_PI_4;
 
 /// The base colours of [`SynthConfig::class_colours`], by class index (linear RGB in 0..1):
 /// eight hues around the wheel, black and white.
@@ -115,6 +127,7 @@ impl Default for SynthConfig {
             plain_background: false,
             class_colours: false,
             close_framing: false,
+            egocentric_hands: false,
         }
     }
 }
@@ -455,6 +468,43 @@ fn pt(v: &[f64], i: usize) -> [f64; 3] {
     [v[i * 3], v[i * 3 + 1], v[i * 3 + 2]]
 }
 
+/// The egocentric global orientation of [`SynthConfig::egocentric_hands`] for `side`'s hand
+/// model (camera frame: x right, y down, z forward): the rest pose's wrist → middle-MCP
+/// direction turned to `(0, −0.3, 1)` (forward, a little up) and its palm normal (the side the
+/// fingers flex to) to `(∓1, 0.4, 0)` made orthogonal to it (the right hand's palm towards −x,
+/// the left's towards +x, both a little down).
+pub fn egocentric_orientation(model: &ManoModel, side: Side) -> [f64; 9] {
+    // Half-flexed fingers, so that the palm side is the one the fingertips bend to.
+    let flex: Vec<f32> = flexion_axes(side)
+        .iter()
+        .flat_map(|a| a.map(|v| v * 0.5))
+        .collect();
+    let o = forward_cpu(
+        model,
+        HandPose::AxisAngle,
+        true,
+        &[0.0; NUM_BETAS],
+        &[0.0; 3],
+        &flex,
+        [0.0; 3],
+    );
+    let (joints, verts) = (o.joints, o.vertices);
+    let (_, n0) = palm_frame(&joints, &verts);
+    let f0 = unit(sub(pt(&joints, 4), pt(&joints, 0)));
+    let n0 = unit(sub(n0, scale(f0, dot(n0, f0))));
+    let f_t = unit([0.0, -0.3, 1.0]);
+    let sx = if side == Side::Right { -1.0 } else { 1.0 };
+    let n_t = [sx, 0.4, 0.0];
+    let n_t = unit(sub(n_t, scale(f_t, dot(n_t, f_t))));
+    // R = [f_t n_t b_t] · [f0 n0 b0]ᵀ, columns the frames' axes.
+    let (b0, b_t) = (cross(f0, n0), cross(f_t, n_t));
+    let (src, dst) = ([f0, n0, b0], [f_t, n_t, b_t]);
+    std::array::from_fn(|k| {
+        let (i, j) = (k / 3, k % 3);
+        (0..3).map(|a| dst[a][i] * src[a][j]).sum()
+    })
+}
+
 /// The rotation taking unit `a` to unit `b`.
 fn align(a: [f64; 3], b: [f64; 3]) -> [f64; 9] {
     let c = cross(a, b);
@@ -731,8 +781,16 @@ impl Generator {
                     t.category.name()
                 )));
             }
-            if let Some(s) = self.place(&mut rng, &sides, &hinge, &canon, &top, faces, articulation)
-            {
+            if let Some(s) = self.place(
+                &mut rng,
+                &sides,
+                &hinge,
+                &canon,
+                &top,
+                faces,
+                articulation,
+                cfg.egocentric_hands,
+            ) {
                 break s;
             }
         };
@@ -925,6 +983,7 @@ impl Generator {
         top: &[f32],
         faces: &[[u32; 3]],
         articulation: f64,
+        egocentric: bool,
     ) -> Option<(Vec<PlacedHand>, [f64; 9], [f64; 3])> {
         let r_obj = rng.rotation();
         let rf: [f32; 9] = std::array::from_fn(|i| r_obj[i] as f32);
@@ -935,6 +994,14 @@ impl Generator {
         let (oc, orad) = centre_radius(&obj_c);
         // First hand: the object approaches its palm along the normal.
         let o1 = rng.rotation();
+        let o1 = if egocentric {
+            let aa = rot::matrix_to_axis_angle(o1);
+            let turn = scale(aa, EGOCENTRIC_SPREAD_RAD / std::f64::consts::PI);
+            let ego = egocentric_orientation(self.model(sides[0]), sides[0]);
+            rot::matmul3(&rot::axis_angle_to_matrix(turn), &ego)
+        } else {
+            o1
+        };
         let mut h1 = self.grasp_hand(sides[0], rng, o1);
         let (v0, j0) = self.forward0(&h1);
         let (palm, n) = palm_frame(&j0, &v0);
