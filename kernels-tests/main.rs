@@ -14,6 +14,7 @@ mod annotate_geodesic;
 mod annotate_propagate;
 mod annotate_regions;
 mod annotate_scale_prompt;
+mod annotate_tool;
 mod annotate_transfer;
 mod arctic;
 mod attention;
