@@ -76,7 +76,10 @@ fn wilor_pkl() -> Vec<u8> {
         }
         assert_eq!(n, 2, "the fixture holds each field once per side");
     };
-    swap(8906.25f64.to_le_bytes().into(), 960.0f64.to_le_bytes().into());
+    swap(
+        8906.25f64.to_le_bytes().into(),
+        960.0f64.to_le_bytes().into(),
+    );
     let pair = |a: f32, c: f32| [a.to_le_bytes(), c.to_le_bytes()].concat();
     swap(pair(210.5, 120.25), pair(228.0, 128.0));
     swap(96.0f64.to_le_bytes().into(), 1824.0f64.to_le_bytes().into());
@@ -95,7 +98,10 @@ fn ecfit_folder(root: &Path, s: &SyntheticSample) -> PathBuf {
         .save(dir.join("frame_0000000001.jpg"))
         .unwrap();
     s.sample.hand_mask.save(&dir.join("hand_mask.png")).unwrap();
-    s.sample.object_mask.save(&dir.join("object_mask.png")).unwrap();
+    s.sample
+        .object_mask
+        .save(&dir.join("object_mask.png"))
+        .unwrap();
     s.sample
         .occlusion_mask
         .save(&dir.join("occ_obj_mask.png"))
@@ -139,12 +145,7 @@ fn script(dir: &Path, s: &SyntheticSample) -> serde_json::Value {
     let mut session = tool::session::Session::open(dir, &model).unwrap();
     let contact: Vec<u32> = s.sample.contacts.iter().map(|c| c.hand_vertex).collect();
     session.painting = Painting::from_vertices(NUM_DENSE_VERTS, &contact).unwrap();
-    let truth = Surface::new(
-        "true object",
-        &s.true_object,
-        &s.sample.object.mesh.faces,
-    )
-    .unwrap();
+    let truth = Surface::new("true object", &s.true_object, &s.sample.object.mesh.faces).unwrap();
     let mut actions = vec![serde_json::json!({"op": "brush", "mode": "draw", "radius_mm": 0})];
     for r in REGIONS {
         let patch = session.painting.selection(&session.regions, r).unwrap();
@@ -211,7 +212,11 @@ fn screenshot(url: &str, png: &Path, profile: &Path, limit: Duration) {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
-    assert!(png.is_file(), "chromium wrote no screenshot {}", png.display());
+    assert!(
+        png.is_file(),
+        "chromium wrote no screenshot {}",
+        png.display()
+    );
     println!("screenshot: {}", png.display());
 }
 
@@ -252,8 +257,11 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         "the scripted session did not finish: {log:?}"
     );
     // The saved files: ids in range, the three region names, PICO read back by fit::pico.
-    let bodyparts = BodyParts::load(&dir.join("contact_vertices_bodyparts.json"), NUM_DENSE_VERTS)
-        .expect("bodyparts file");
+    let bodyparts = BodyParts::load(
+        &dir.join("contact_vertices_bodyparts.json"),
+        NUM_DENSE_VERTS,
+    )
+    .expect("bodyparts file");
     // The sparse file is the bodyparts file's MANO image; a MANO vertex may be the image of
     // dense vertices of two regions, which `BodyParts::parse` refuses, so it is read as JSON.
     let sparse: serde_json::Value = serde_json::from_str(
@@ -264,7 +272,11 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
     let image = bodyparts.to_sparse(&dense.dense_to_sparse).unwrap();
     for r in REGIONS {
         let ids: Vec<u32> = serde_json::from_value(sparse[r.name()].clone()).unwrap();
-        assert!(ids.iter().all(|&v| (v as usize) < NUM_VERTS), "{}: {ids:?}", r.name());
+        assert!(
+            ids.iter().all(|&v| (v as usize) < NUM_VERTS),
+            "{}: {ids:?}",
+            r.name()
+        );
         assert_eq!(ids, image.get(r), "sparse {}", r.name());
     }
     let text = std::fs::read_to_string(dir.join("contact_vertices_bodyparts.json")).unwrap();
@@ -274,7 +286,11 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
     let mut want: Vec<u32> = s.sample.contacts.iter().map(|c| c.hand_vertex).collect();
     want.sort_unstable();
     want.dedup();
-    assert_eq!(bodyparts.all(), want, "the painted vertices are the script's");
+    assert_eq!(
+        bodyparts.all(),
+        want,
+        "the painted vertices are the script's"
+    );
     assert!(!image.all().is_empty());
     let m = &s.sample.object.mesh;
     let pico = hopgpu::fit::pico::load(
@@ -284,7 +300,11 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
     )
     .expect("PICO file");
     assert!(pico.dropped.is_empty(), "{:?}", pico.dropped);
-    assert!(pico.contacts.len() >= 10, "{} contacts", pico.contacts.len());
+    assert!(
+        pico.contacts.len() >= 10,
+        "{} contacts",
+        pico.contacts.len()
+    );
     // The transferred points lie near the true contact points (object frame).
     let object = Surface::new("object", &m.flat_vertices(), &m.faces).unwrap();
     let truth: std::collections::HashMap<u32, [f64; 3]> = s
@@ -292,14 +312,22 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         .contacts
         .iter()
         .map(|c| {
-            let b = [c.bary[0] as f64, c.bary[1] as f64, 1.0 - (c.bary[0] + c.bary[1]) as f64];
+            let b = [
+                c.bary[0] as f64,
+                c.bary[1] as f64,
+                1.0 - (c.bary[0] + c.bary[1]) as f64,
+            ];
             let p = object.point(c.face, b).unwrap();
             (c.hand_vertex, object.position(&p))
         })
         .collect();
     let mut dist = Vec::new();
     for c in &pico.contacts {
-        let b = [c.bary[0] as f64, c.bary[1] as f64, 1.0 - (c.bary[0] + c.bary[1]) as f64];
+        let b = [
+            c.bary[0] as f64,
+            c.bary[1] as f64,
+            1.0 - (c.bary[0] + c.bary[1]) as f64,
+        ];
         let p = object.position(&object.point(c.face, b).unwrap());
         let t = truth[&c.hand_vertex];
         dist.push((0..3).map(|k| (p[k] - t[k]).powi(2)).sum::<f64>().sqrt() * 1e3);
@@ -316,7 +344,10 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         if st.state != "running" {
             break st;
         }
-        assert!(t.elapsed() < Duration::from_secs(900), "EC-fit ran past 15 min");
+        assert!(
+            t.elapsed() < Duration::from_secs(900),
+            "EC-fit ran past 15 min"
+        );
         std::thread::sleep(Duration::from_millis(500));
     };
     assert_eq!(status.state, "done", "EC-fit: {:?}", status.error);
@@ -381,82 +412,146 @@ fn annotate_server_answers_bad_requests_and_bad_files_with_errors_and_keeps_serv
     let s = sample();
     let dir = ecfit_folder(&out, &s);
     let (_server, port) = start_server(&dir, None);
-    let get = |p: &str| raw(port, format!("GET {p} HTTP/1.1\r\nHost: x\r\n\r\n").as_bytes());
+    let get = |p: &str| {
+        raw(
+            port,
+            format!("GET {p} HTTP/1.1\r\nHost: x\r\n\r\n").as_bytes(),
+        )
+    };
     let cases: Vec<(u16, (u16, String), &str)> = vec![
         (400, post(port, "/api/paint", "{not json"), "body"),
         (400, post(port, "/api/paint", ""), "empty"),
         (
             422,
-            post(port, "/api/paint", r#"{"vertex": 99999, "radius_mm": 2, "mode": "draw"}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"vertex": 99999, "radius_mm": 2, "mode": "draw"}"#,
+            ),
             "99999",
         ),
         (
             400,
-            post(port, "/api/paint", r#"{"vertex": 1, "radius_mm": 2, "mode": "smear"}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"vertex": 1, "radius_mm": 2, "mode": "smear"}"#,
+            ),
             "mode",
         ),
         (
             400,
-            post(port, "/api/paint", r#"{"vertex": 1, "radius_mm": -1, "mode": "draw"}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"vertex": 1, "radius_mm": -1, "mode": "draw"}"#,
+            ),
             "radius_mm",
         ),
         (
             400,
-            post(port, "/api/paint", r#"{"vertex": 1, "radius_mm": 1, "mode": "draw", "region": "toe"}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"vertex": 1, "radius_mm": 1, "mode": "draw", "region": "toe"}"#,
+            ),
             "toe",
         ),
         (
             422,
-            post(port, "/api/paint", r#"{"face": 1, "bary": [0.9, 0.9, 0.9], "radius_mm": 1, "mode": "draw"}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"face": 1, "bary": [0.9, 0.9, 0.9], "radius_mm": 1, "mode": "draw"}"#,
+            ),
             "paint",
         ),
         (
             400,
-            post(port, "/api/paint", r#"{"vertex": 1, "radius_mm": 1, "mode": "draw", "colour": 3}"#),
+            post(
+                port,
+                "/api/paint",
+                r#"{"vertex": 1, "radius_mm": 1, "mode": "draw", "colour": 3}"#,
+            ),
             "colour",
         ),
         (422, get("/api/axis?region=thumb"), "thumb"),
         (400, get("/api/axis"), "region"),
         (
             422,
-            post(port, "/api/transfer", r#"{"region": "palm", "start": {"face": 0, "bary": [1,0,0]}, "toward": {"face": 1, "bary": [1,0,0]}}"#),
+            post(
+                port,
+                "/api/transfer",
+                r#"{"region": "palm", "start": {"face": 0, "bary": [1,0,0]}, "toward": {"face": 1, "bary": [1,0,0]}}"#,
+            ),
             "palm",
         ),
         (
             422,
-            post(port, "/api/transfer", r#"{"region": "palm", "start": {"face": 9999999, "bary": [1,0,0]}, "toward": {"vertex": 0}}"#),
+            post(
+                port,
+                "/api/transfer",
+                r#"{"region": "palm", "start": {"face": 9999999, "bary": [1,0,0]}, "toward": {"vertex": 0}}"#,
+            ),
             "start",
         ),
         (422, post(port, "/api/save", ""), "nothing to save"),
-        (409, post(port, "/api/fit", ""), "corresponding_contacts.json"),
-        (400, post(port, "/api/fit", r#"{"preset": "fastest"}"#), "fastest"),
+        (
+            409,
+            post(port, "/api/fit", ""),
+            "corresponding_contacts.json",
+        ),
+        (
+            400,
+            post(port, "/api/fit", r#"{"preset": "fastest"}"#),
+            "fastest",
+        ),
         (400, post(port, "/api/fit", r#"{"inits": "four"}"#), "inits"),
+        (
+            400,
+            post(port, "/api/fit", r#"{"steps": [1.5, 2, 3]}"#),
+            "steps",
+        ),
         (404, get("/api/nowhere"), "/api/nowhere"),
         (404, get("/api/script"), "script"),
         (405, get("/api/paint"), "GET"),
         (
             413,
-            raw(port, b"POST /api/paint HTTP/1.1\r\nContent-Length: 999999999\r\n\r\n"),
+            raw(
+                port,
+                b"POST /api/paint HTTP/1.1\r\nContent-Length: 999999999\r\n\r\n",
+            ),
             "limit",
         ),
         (400, raw(port, b"BROKEN\r\n\r\n"), "request line"),
         (400, raw(port, b"GET / SPDY/3\r\n\r\n"), "protocol"),
         (
             400,
-            raw(port, b"POST /api/paint HTTP/1.1\r\nContent-Length: 50\r\n\r\n{}"),
+            raw(
+                port,
+                b"POST /api/paint HTTP/1.1\r\nContent-Length: 50\r\n\r\n{}",
+            ),
             "Content-Length",
         ),
         (
             431,
-            raw(port, format!("GET /{} HTTP/1.1\r\n\r\n", "a".repeat(10_000)).as_bytes()),
+            raw(
+                port,
+                format!("GET /{} HTTP/1.1\r\n\r\n", "a".repeat(10_000)).as_bytes(),
+            ),
             "longer",
         ),
     ];
     for (i, (want, (status, body), names)) in cases.iter().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(body)
-            .unwrap_or_else(|_| panic!("case {i}: not JSON: {body}"));
-        let msg = v["error"].as_str().unwrap_or_else(|| panic!("case {i}: {body}"));
-        assert!(msg.contains(names), "case {i}: `{msg}` should name `{names}`");
+        let v: serde_json::Value =
+            serde_json::from_str(body).unwrap_or_else(|_| panic!("case {i}: not JSON: {body}"));
+        let msg = v["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("case {i}: {body}"));
+        assert!(
+            msg.contains(names),
+            "case {i}: `{msg}` should name `{names}`"
+        );
         assert_eq!(status, want, "case {i}: `{msg}`");
     }
     // Still serving, and a good stroke works.
@@ -475,8 +570,11 @@ fn annotate_server_answers_bad_requests_and_bad_files_with_errors_and_keeps_serv
         Ok(_) => panic!("{} opened", d.display()),
         Err(e) => e,
     };
-    std::fs::write(dir.join("contact_vertices_bodyparts.json"), r#"{"fingers": [5000]}"#)
-        .unwrap();
+    std::fs::write(
+        dir.join("contact_vertices_bodyparts.json"),
+        r#"{"fingers": [5000]}"#,
+    )
+    .unwrap();
     let e = open_err(&dir);
     assert!(e.contains("contact_vertices_bodyparts.json"), "{e}");
     std::fs::write(dir.join("object.obj"), "v 0 0 nan\nf 1 2 3\n").unwrap();

@@ -52,7 +52,8 @@ fn run(args: Vec<String>) -> Result<(), String> {
     let dir = dir.ok_or("give the sample folder DIR (see --help)")?;
     let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("");
     let (side, _) = hopgpu::fit::ecfit::side_and_category(name);
-    let model = hopgpu::hand::model_or_synthetic(mano.as_deref(), side).map_err(|e| e.to_string())?;
+    let model =
+        hopgpu::hand::model_or_synthetic(mano.as_deref(), side).map_err(|e| e.to_string())?;
     let session = tool::session::Session::open(&dir, &model)?;
     let listener = tool::bind(port).map_err(|e| format!("127.0.0.1:{port}: {e}"))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;

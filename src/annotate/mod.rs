@@ -21,7 +21,8 @@
 //! | degrees-of-scale VLM prompts and the reading of their answers | [`scale_prompt`] (its prose reader: `scale_text.rs`) | "Scaling the Objects"; supp. "VLM Scale Estimates", "Object Scale Prompts" |
 //! | clip-level propagation of the centre frame's object-to-hand pose, with per-frame confidence | [`propagate`] | "Clip-level annotations" (§3.3) |
 //!
-//! Not yet here: the web tool that drives painting and transfer (issue 15, item 7).
+//! The web tool that drives painting and transfer, saves the three files and runs EC-fit is
+//! `examples/annotate` (its README has the sample folder and the API).
 
 pub mod agreement;
 pub mod flat_pool;

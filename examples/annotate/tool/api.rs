@@ -45,7 +45,11 @@ const POINT_KEYS: [&str; 3] = ["face", "bary", "vertex"];
 /// A point on a surface from a body's `face` and `bary`, or `vertex`; `field` names it.
 fn point(s: &Surface, b: &Body, field: &str) -> Result<SurfacePoint, HttpError> {
     let bad = |e: hopgpu::Error| HttpError::new(422, format!("{field}: {e}"));
-    match (b.u32_opt("face")?, b.array_opt::<3>("bary")?, b.u32_opt("vertex")?) {
+    match (
+        b.u32_opt("face")?,
+        b.array_opt::<3>("bary")?,
+        b.u32_opt("vertex")?,
+    ) {
         (Some(f), Some(w), None) => s.point(f, w).map_err(bad),
         (None, None, Some(v)) => s.vertex_point(v).map_err(bad),
         _ => Err(HttpError::bad(format!(
@@ -160,7 +164,10 @@ pub fn handle(server: &Server, req: &Request) -> Result<Response, HttpError> {
                 )));
             }
             let mode = p.str("mode")?;
-            let region = p.str_opt("region")?.map(|r| region(r, "region")).transpose()?;
+            let region = p
+                .str_opt("region")?
+                .map(|r| region(r, "region"))
+                .transpose()?;
             let mut s = locked(server)?;
             let centre = point(&s.hand, &p, "paint")?;
             let mode = match mode {
@@ -194,7 +201,10 @@ pub fn handle(server: &Server, req: &Request) -> Result<Response, HttpError> {
         }
         ("POST", "/api/clear") => {
             let c = Body::parse(req, &["region"], true)?;
-            let which = c.str_opt("region")?.map(|r| region(r, "region")).transpose()?;
+            let which = c
+                .str_opt("region")?
+                .map(|r| region(r, "region"))
+                .transpose()?;
             let mut s = locked(server)?;
             let s = &mut *s;
             match which {
@@ -226,7 +236,10 @@ pub fn handle(server: &Server, req: &Request) -> Result<Response, HttpError> {
         ("POST", "/api/transfer") => {
             let t = Body::parse(req, &["region", "start", "toward"], false)?;
             let r = region(t.str("region")?, "region")?;
-            let (a, b) = (t.object("start", &POINT_KEYS)?, t.object("toward", &POINT_KEYS)?);
+            let (a, b) = (
+                t.object("start", &POINT_KEYS)?,
+                t.object("toward", &POINT_KEYS)?,
+            );
             let mut s = locked(server)?;
             let start = point(&s.object, &a, "start")?;
             let toward = point(&s.object, &b, "toward")?;
@@ -241,18 +254,29 @@ pub fn handle(server: &Server, req: &Request) -> Result<Response, HttpError> {
         }
         ("POST", "/api/save") => {
             let s = locked(server)?;
-            let files = s.save().map_err(|e| HttpError::new(422, format!("save: {e}")))?;
+            let files = s
+                .save()
+                .map_err(|e| HttpError::new(422, format!("save: {e}")))?;
             let files: Vec<String> = files.iter().map(|p| p.display().to_string()).collect();
             Ok(Response::json(&json!({ "files": files })))
         }
         ("POST", "/api/fit") => {
             let b = Body::parse(req, &["preset", "inits", "steps", "render_size"], true)?;
+            let steps = match b.array_opt::<3>("steps")? {
+                Some(s) if s.iter().all(|x| *x >= 0.0 && x.fract() == 0.0 && *x <= 1e6) => {
+                    Some(s.map(|x| x as usize))
+                }
+                Some(s) => {
+                    return Err(HttpError::bad(format!(
+                        "POST /api/fit: `steps` must be three whole numbers of steps, not {s:?}"
+                    )))
+                }
+                None => None,
+            };
             let f = FitRequest {
                 preset: b.str_opt("preset")?.map(str::to_string),
                 inits: b.usize_opt("inits")?,
-                steps: b
-                    .array_opt::<3>("steps")?
-                    .map(|s| s.map(|x| x.max(0.0).round() as usize)),
+                steps,
                 render_size: b.usize_opt("render_size")?,
             };
             let cfg = fitjob::config(&f).map_err(HttpError::bad)?;
@@ -280,7 +304,10 @@ pub fn handle(server: &Server, req: &Request) -> Result<Response, HttpError> {
         }
         ("GET", "/api/script") => match &server.script {
             Some(s) => Ok(Response::json(s)),
-            None => Err(HttpError::new(404, "no scripted session was given to this server")),
+            None => Err(HttpError::new(
+                404,
+                "no scripted session was given to this server",
+            )),
         },
         ("POST", "/api/log") => {
             let l = Body::parse(req, &["message"], false)?;

@@ -35,7 +35,9 @@ impl Body {
     /// A nested object `v` under the name `what`.
     pub fn of(what: String, v: Value, allowed: &[&str]) -> Result<Body, HttpError> {
         let Value::Object(map) = v else {
-            return Err(HttpError::bad(format!("{what}: body must be a JSON object")));
+            return Err(HttpError::bad(format!(
+                "{what}: body must be a JSON object"
+            )));
         };
         if let Some(k) = map.keys().find(|k| !allowed.contains(&k.as_str())) {
             return Err(HttpError::bad(format!(

@@ -113,7 +113,10 @@ fn run(
             s.step = p.step;
             s.steps = p.steps;
             s.loss = p.loss;
-            s.done_steps = totals[..p.stage.saturating_sub(1).min(3)].iter().sum::<usize>() + p.step;
+            s.done_steps = totals[..p.stage.saturating_sub(1).min(3)]
+                .iter()
+                .sum::<usize>()
+                + p.step;
             s.seconds = start.elapsed().as_secs_f64();
         }
     })

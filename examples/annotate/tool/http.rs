@@ -155,7 +155,9 @@ fn line(r: &mut impl BufRead, what: &str) -> Result<String, HttpError> {
         ));
     }
     if !buf.ends_with(b"\n") {
-        return Err(HttpError::bad(format!("the {what} ended before its line end")));
+        return Err(HttpError::bad(format!(
+            "the {what} ended before its line end"
+        )));
     }
     while buf.last().is_some_and(|c| *c == b'\n' || *c == b'\r') {
         buf.pop();
@@ -167,8 +169,7 @@ fn line(r: &mut impl BufRead, what: &str) -> Result<String, HttpError> {
 pub fn read_request(r: &mut impl BufRead) -> Result<Request, HttpError> {
     let first = line(r, "request line")?;
     let mut parts = first.split(' ');
-    let (method, target, version) = match (parts.next(), parts.next(), parts.next(), parts.next())
-    {
+    let (method, target, version) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
         (Some(m), Some(t), Some(v), None) if !m.is_empty() && t.starts_with('/') => (m, t, v),
         _ => {
             return Err(HttpError::bad(format!(
@@ -187,7 +188,10 @@ pub fn read_request(r: &mut impl BufRead) -> Result<Request, HttpError> {
             break;
         }
         if i >= MAX_HEADERS {
-            return Err(HttpError::new(431, format!("more than {MAX_HEADERS} headers")));
+            return Err(HttpError::new(
+                431,
+                format!("more than {MAX_HEADERS} headers"),
+            ));
         }
         let (name, value) = h
             .split_once(':')

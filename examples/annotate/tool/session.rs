@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use hopgpu::annotate::paint::Painting;
 use hopgpu::annotate::regions::{BodyParts, HandRegions, Region, REGIONS};
-use hopgpu::annotate::surface::{SurfacePoint, Surface};
+use hopgpu::annotate::surface::{Surface, SurfacePoint};
 use hopgpu::annotate::transfer::{self, HandAxis, Transferred};
 use hopgpu::hand::dense::{DenseHand, NUM_DENSE_VERTS};
 use hopgpu::hand::model::NUM_VERTS;
@@ -138,7 +138,8 @@ impl Session {
         let dense_pos = dense.pose(&posed).map_err(|e| e.to_string())?;
         let hand = Surface::new("dense hand", &dense_pos, &dense.faces)
             .map_err(|e| format!("{}: {e}", ply.display()))?;
-        let regions = HandRegions::from_weights(&model.weights, &dense).map_err(|e| e.to_string())?;
+        let regions =
+            HandRegions::from_weights(&model.weights, &dense).map_err(|e| e.to_string())?;
         let mut wrist = [0.0f64; 3];
         for (i, p) in posed.chunks_exact(3).enumerate() {
             for k in 0..3 {
@@ -147,13 +148,20 @@ impl Session {
         }
         let obj = dir.join("object.obj");
         if !obj.is_file() {
-            return Err(format!("{}: missing object.obj (the object mesh)", dir.display()));
+            return Err(format!(
+                "{}: missing object.obj (the object mesh)",
+                dir.display()
+            ));
         }
         let cat = category.unwrap_or_else(|| hopgpu::object::Category::from_name("unknown"));
         let template =
             hopgpu::object::load::load_obj(&obj, cat.clone()).map_err(|e| e.to_string())?;
-        let object = Surface::new("object", &template.mesh.flat_vertices(), &template.mesh.faces)
-            .map_err(|e| format!("{}: {e}", obj.display()))?;
+        let object = Surface::new(
+            "object",
+            &template.mesh.flat_vertices(),
+            &template.mesh.faces,
+        )
+        .map_err(|e| format!("{}: {e}", obj.display()))?;
         let painting = match dir.join(BODYPARTS) {
             p if p.is_file() => {
                 let parts = BodyParts::load(&p, NUM_DENSE_VERTS).map_err(|e| e.to_string())?;
@@ -216,13 +224,18 @@ impl Session {
         .map_err(|e| e.to_string())?;
         let i = region_index(region);
         self.transfers[i] = Some(t);
-        self.transfers[i].as_ref().ok_or_else(|| "transfer lost".to_string())
+        self.transfers[i]
+            .as_ref()
+            .ok_or_else(|| "transfer lost".to_string())
     }
 
     /// Drops transfers whose region's painting changed since (their hand vertices differ).
     pub fn drop_stale_transfers(&mut self) {
         for (i, &r) in REGIONS.iter().enumerate() {
-            let now = self.painting.selection(&self.regions, r).unwrap_or_default();
+            let now = self
+                .painting
+                .selection(&self.regions, r)
+                .unwrap_or_default();
             let stale = self.transfers[i]
                 .as_ref()
                 .is_some_and(|t| t.pairs.iter().map(|p| p.0).collect::<Vec<_>>() != now);
