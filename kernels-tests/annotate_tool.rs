@@ -262,23 +262,12 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         NUM_DENSE_VERTS,
     )
     .expect("bodyparts file");
-    // The sparse file is the bodyparts file's MANO image; a MANO vertex may be the image of
-    // dense vertices of two regions, which `BodyParts::parse` refuses, so it is read as JSON.
-    let sparse: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("contact_vertices_sparse.json")).unwrap(),
-    )
-    .unwrap();
+    // The sparse file is the bodyparts file's MANO image, read back by the library's reader
+    // (ids in range, each under one region).
+    let sparse =
+        BodyParts::load(&dir.join("contact_vertices_sparse.json"), NUM_VERTS).expect("sparse file");
     let dense = hopgpu::hand::dense::DenseHand::new(&synthetic_hand(Side::Right)).unwrap();
-    let image = bodyparts.to_sparse(&dense.dense_to_sparse).unwrap();
-    for r in REGIONS {
-        let ids: Vec<u32> = serde_json::from_value(sparse[r.name()].clone()).unwrap();
-        assert!(
-            ids.iter().all(|&v| (v as usize) < NUM_VERTS),
-            "{}: {ids:?}",
-            r.name()
-        );
-        assert_eq!(ids, image.get(r), "sparse {}", r.name());
-    }
+    assert_eq!(sparse, bodyparts.to_sparse(&dense.dense_to_sparse).unwrap());
     let text = std::fs::read_to_string(dir.join("contact_vertices_bodyparts.json")).unwrap();
     for r in REGIONS {
         assert!(text.contains(&format!("\"{}\"", r.name())), "{text}");
@@ -291,7 +280,7 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         want,
         "the painted vertices are the script's"
     );
-    assert!(!image.all().is_empty());
+    assert!(!sparse.all().is_empty());
     let m = &s.sample.object.mesh;
     let pico = hopgpu::fit::pico::load(
         &dir.join("corresponding_contacts.json"),

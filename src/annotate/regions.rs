@@ -96,8 +96,11 @@ impl BodyParts {
         v
     }
 
-    /// The MANO image of dense lists through `dense_to_sparse` ([3106] MANO ids): per region,
-    /// the sorted distinct MANO vertices its dense vertices map to.
+    /// The MANO image of dense lists through `dense_to_sparse` ([3106] MANO ids): each MANO
+    /// vertex that a listed dense vertex maps to, under **one** region — the region most of
+    /// its listed dense vertices are in (ties: [`REGIONS`] order) — so that, like the dense
+    /// file, no id is under two regions (several dense vertices share a MANO vertex, and at a
+    /// region border they can be in different regions); sorted per region.
     pub fn to_sparse(&self, dense_to_sparse: &[u32]) -> Result<BodyParts> {
         if dense_to_sparse.len() != NUM_DENSE_VERTS {
             return Err(Error::shape(
@@ -106,9 +109,9 @@ impl BodyParts {
                 format!("[{}]", dense_to_sparse.len()),
             ));
         }
-        let mut out = BodyParts::default();
+        // votes[m][k]: listed dense vertices of region k that map to MANO vertex m.
+        let mut votes = vec![[0u32; 3]; NUM_VERTS];
         for (k, list) in self.lists.iter().enumerate() {
-            let mut s = Vec::with_capacity(list.len());
             for &d in list {
                 let m = *dense_to_sparse.get(d as usize).ok_or_else(|| {
                     Error::Invalid(format!(
@@ -121,11 +124,15 @@ impl BodyParts {
                         "dense → sparse map: entry {d} = {m} is past the {NUM_VERTS} MANO vertices"
                     )));
                 }
-                s.push(m);
+                votes[m as usize][k] += 1;
             }
-            s.sort_unstable();
-            s.dedup();
-            out.lists[k] = s;
+        }
+        let mut out = BodyParts::default();
+        for (m, v) in votes.iter().enumerate() {
+            let best = (0..3).fold(0, |b, k| if v[k] > v[b] { k } else { b });
+            if v[best] > 0 {
+                out.lists[best].push(m as u32);
+            }
         }
         Ok(out)
     }
