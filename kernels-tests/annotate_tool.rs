@@ -547,6 +547,12 @@ fn annotate_server_answers_bad_requests_and_bad_files_with_errors_and_keeps_serv
     let (code, body) = get("/api/sample");
     assert_eq!(code, 200);
     assert!(body.contains("\"side\":\"right\""));
+    // Transfers measure patches on the flat pool hand nearest the folder's WiLoR pose.
+    assert!(
+        body.contains("\"transfer_hand\":\"flat pool hand "),
+        "{}",
+        &body[..body.len().min(400)]
+    );
     let (code, body) = post(
         port,
         "/api/paint",

@@ -116,6 +116,7 @@ fn sample(s: &Session) -> Value {
         "folder": s.dir.display().to_string(),
         "side": if s.side == hopgpu::hand::Side::Left { "left" } else { "right" },
         "category": s.category,
+        "transfer_hand": s.transfer_hand,
         "regions": REGIONS.iter().map(|r| r.name()).collect::<Vec<_>>(),
         "hand": {"vertices": flat(&s.hand.vertices), "faces": s.hand.faces, "region": regions},
         "object": {"vertices": flat(&s.object.vertices), "faces": s.object.faces},

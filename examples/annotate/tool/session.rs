@@ -7,6 +7,14 @@
 //! frame, metres). The tool writes `contact_vertices_bodyparts.json`,
 //! `contact_vertices_sparse.json` and `corresponding_contacts.json` into the folder, where
 //! `fit --ecfit` reads the last.
+//!
+//! Painting happens on the posed hand; transfers measure the patch on the **flat hand** of
+//! `annotate::flat_pool` closest to the folder's WiLoR pose (`wilor_output.pkl`, the side's
+//! hand pose; the same β), as the paper's pipeline does, so that finger spacing is that of a
+//! flat hand and not of the grasp. The dense vertex ids are the same on both hands; the axis
+//! shown on the posed hand is the flat hand's, its direction carried over by the start face's
+//! edge coordinates. Without a WiLoR pose for the side the posed hand is measured itself (the
+//! sample's `transfer_hand` says which).
 
 use std::path::{Path, PathBuf};
 
@@ -41,14 +49,88 @@ pub struct Session {
     pub regions: HandRegions,
     /// Dense → MANO vertex (for the sparse file).
     pub dense_to_sparse: Vec<u32>,
-    /// The wrist joint, camera frame, metres.
-    pub wrist: [f64; 3],
     /// The object, object frame, metres.
     pub object: Surface,
     /// The painted dense vertices.
     pub painting: Painting,
     /// Per region ([`REGIONS`] order), the last transfer.
     pub transfers: [Option<Transferred>; 3],
+    /// The dense hand transfers measure patches on (see the module documentation), its own
+    /// frame, metres.
+    pub measure: Surface,
+    /// That hand's wrist joint, its frame.
+    pub measure_wrist: [f64; 3],
+    /// What `measure` is, in words (for the page and the README's users).
+    pub transfer_hand: String,
+}
+
+/// The flat pool hand closest to the folder's WiLoR pose for `side`, as (dense surface, wrist,
+/// description); `None` when the folder has no `wilor_output.pkl` or no hand of that side.
+fn flat_hand(
+    dir: &Path,
+    model: &ManoModel,
+    dense: &DenseHand,
+    side: Side,
+) -> Result<Option<(Surface, [f64; 3], String)>, String> {
+    let pkl = dir.join("wilor_output.pkl");
+    if !pkl.is_file() {
+        return Ok(None);
+    }
+    let wilor = hopgpu::fit::wilor_output::WilorOutput::load(&pkl).map_err(|e| e.to_string())?;
+    let Some(hand) = wilor.side(side) else {
+        return Ok(None);
+    };
+    let params = hand.mano_params(side);
+    let (index, distance) = hopgpu::annotate::flat_pool::closest_flat_hand(&params.hand_pose, side)
+        .map_err(|e| format!("{}: {e}", pkl.display()))?;
+    let entry = &hopgpu::annotate::flat_pool::flat_pool(side)[index];
+    let o = hopgpu::hand::forward_cpu(
+        model,
+        hopgpu::hand::HandPose::AxisAngle,
+        true,
+        &params.betas,
+        &[0.0; 3],
+        &entry.theta,
+        [0.0; 3],
+    );
+    let verts: Vec<f32> = o.vertices.iter().map(|&v| v as f32).collect();
+    let dense_pos = dense.pose(&verts).map_err(|e| e.to_string())?;
+    let surface =
+        Surface::new("flat pool hand", &dense_pos, &dense.faces).map_err(|e| e.to_string())?;
+    let wrist = [o.joints[0], o.joints[1], o.joints[2]];
+    let what = format!(
+        "flat pool hand {index} (finger spread level {}, thumb {}; {:.3} rad from WiLoR's pose)",
+        entry.finger_level, entry.thumb_level, distance
+    );
+    Ok(Some((surface, wrist, what)))
+}
+
+/// `d` (a tangent of face `f` of `from`) carried to face `f` of `to`: the same coefficients
+/// on the face's two edges from its first corner, normalised.
+fn carry_direction(from: &Surface, to: &Surface, f: u32, d: [f64; 3]) -> [f64; 3] {
+    let edges = |s: &Surface| {
+        let [a, b, c] = s.faces[f as usize].map(|v| s.vertices[v as usize]);
+        let e = |p: [f64; 3]| [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+        (e(b), e(c))
+    };
+    let dot = |x: [f64; 3], y: [f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    let (u, v) = edges(from);
+    // Least squares d ≈ α u + β v.
+    let (uu, uv, vv) = (dot(u, u), dot(u, v), dot(v, v));
+    let (du, dv) = (dot(d, u), dot(d, v));
+    let det = uu * vv - uv * uv;
+    if det.abs() < 1e-30 {
+        return d;
+    }
+    let (alpha, beta) = ((du * vv - dv * uv) / det, (dv * uu - du * uv) / det);
+    let (u2, v2) = edges(to);
+    let m: [f64; 3] = std::array::from_fn(|k| alpha * u2[k] + beta * v2[k]);
+    let n = dot(m, m).sqrt();
+    if n < 1e-30 {
+        d
+    } else {
+        m.map(|x| x / n)
+    }
 }
 
 fn region_index(r: Region) -> usize {
@@ -162,6 +244,14 @@ impl Session {
             &template.mesh.faces,
         )
         .map_err(|e| format!("{}: {e}", obj.display()))?;
+        let (measure, measure_wrist, transfer_hand) = match flat_hand(dir, model, &dense, side)? {
+            Some(f) => f,
+            None => (
+                hand.clone(),
+                wrist,
+                "the posed hand (no WiLoR pose for this side in wilor_output.pkl)".to_string(),
+            ),
+        };
         let painting = match dir.join(BODYPARTS) {
             p if p.is_file() => {
                 let parts = BodyParts::load(&p, NUM_DENSE_VERTS).map_err(|e| e.to_string())?;
@@ -177,10 +267,12 @@ impl Session {
             hand,
             regions,
             dense_to_sparse: dense.dense_to_sparse,
-            wrist,
             object,
             painting,
             transfers: [None, None, None],
+            measure,
+            measure_wrist,
+            transfer_hand,
         })
     }
 
@@ -196,10 +288,18 @@ impl Session {
         Ok(p)
     }
 
-    /// The contact axis of `region`'s painted patch.
-    pub fn axis(&self, region: Region) -> Result<HandAxis, String> {
+    /// The contact axis of `region`'s painted patch on the measured hand (what transfers use).
+    fn measured_axis(&self, region: Region) -> Result<HandAxis, String> {
         let patch = self.patch(region)?;
-        HandAxis::of_patch(&self.hand, &patch, self.wrist).map_err(|e| e.to_string())
+        HandAxis::of_patch(&self.measure, &patch, self.measure_wrist).map_err(|e| e.to_string())
+    }
+
+    /// The contact axis of `region`'s painted patch as shown on the posed hand: the measured
+    /// axis' start (the same face and barycentrics) and its direction carried to that face.
+    pub fn axis(&self, region: Region) -> Result<HandAxis, String> {
+        let a = self.measured_axis(region)?;
+        let direction = carry_direction(&self.measure, &self.hand, a.start.face, a.direction);
+        Ok(HandAxis { direction, ..a })
     }
 
     /// Transfers `region`'s patch onto the object from `start` toward `toward` (object
@@ -211,9 +311,9 @@ impl Session {
         toward: &SurfacePoint,
     ) -> Result<&Transferred, String> {
         let patch = self.patch(region)?;
-        let axis = self.axis(region)?;
+        let axis = self.measured_axis(region)?;
         let t = transfer::transfer(
-            &self.hand,
+            &self.measure,
             region,
             &patch,
             &axis,

@@ -376,7 +376,7 @@ async function start() {
     setStatus("loading the sample: " + e.message, true);
     return;
   }
-  $("sample").textContent = `${S.sample.folder} (${S.sample.side} hand, ${S.sample.category})`;
+  $("sample").textContent = `${S.sample.folder} (${S.sample.side} hand, ${S.sample.category}; transfers measured on ${S.sample.transfer_hand})`;
   S.painted = new Set(S.sample.painted);
   S.axes = S.sample.axes;
   S.transfers = S.sample.transfers;
