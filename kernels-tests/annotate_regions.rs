@@ -195,32 +195,18 @@ fn bodyparts_and_sparse_files_round_trip() {
     let back = BodyParts::load(&path, NUM_DENSE_VERTS).unwrap();
     assert_eq!(back, parts);
     assert_eq!(Painting::from_bodyparts(NUM_DENSE_VERTS, &back).unwrap(), p);
-    // The sparse image: every listed dense vertex's MANO vertex, under the region most of its
-    // dense vertices are in, sorted, each under one region.
+    // The sparse image: every dense vertex's MANO vertex, per region, sorted and distinct.
     let sparse = parts.to_sparse(&h.dense.dense_to_sparse).unwrap();
-    let mut all_images: Vec<u32> = parts
-        .all()
-        .iter()
-        .map(|&d| h.dense.dense_to_sparse[d as usize])
-        .collect();
-    all_images.sort_unstable();
-    all_images.dedup();
-    assert_eq!(sparse.all(), all_images, "every image once, in one region");
     for r in REGIONS {
-        for &m in sparse.get(r) {
-            let count = |q: Region| {
-                parts
-                    .get(q)
-                    .iter()
-                    .filter(|&&d| h.dense.dense_to_sparse[d as usize] == m)
-                    .count()
-            };
-            assert!(
-                REGIONS.iter().all(|&q| count(q) <= count(r)),
-                "MANO vertex {m} under `{}`, not its majority region",
-                r.name()
-            );
-        }
+        let mut want: Vec<u32> = parts
+            .get(r)
+            .iter()
+            .map(|&d| h.dense.dense_to_sparse[d as usize])
+            .collect();
+        want.sort_unstable();
+        want.dedup();
+        assert_eq!(sparse.get(r), want.as_slice());
+        assert!(want.iter().all(|&m| (m as usize) < NUM_VERTS));
     }
     let spath = dir.join("contact_vertices_sparse.json");
     sparse.write(&spath).unwrap();
@@ -260,6 +246,12 @@ fn bad_contact_files_name_the_field() {
         let e = parse(text);
         assert!(e.contains(want) && e.contains("b.json"), "{want}: {e}");
     }
+    // A sparse file's MANO vertex may be under two regions (the image of two dense vertices).
+    let s = BodyParts::parse("s.json", r#"{"palm": [4, 9], "thumb": [4]}"#, NUM_VERTS).unwrap();
+    assert_eq!(
+        (s.get(Region::Palm), s.get(Region::Thumb)),
+        (&[4, 9][..], &[4][..])
+    );
     let e = BodyParts::parse("s.json", r#"{"fingers": [778]}"#, NUM_VERTS)
         .unwrap_err()
         .to_string();

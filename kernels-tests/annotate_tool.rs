@@ -262,12 +262,12 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         NUM_DENSE_VERTS,
     )
     .expect("bodyparts file");
-    // The sparse file is the bodyparts file's MANO image, read back by the library's reader
-    // (ids in range, each under one region).
+    // The sparse file is the bodyparts file's MANO image, read back by the library's reader.
     let sparse =
         BodyParts::load(&dir.join("contact_vertices_sparse.json"), NUM_VERTS).expect("sparse file");
     let dense = hopgpu::hand::dense::DenseHand::new(&synthetic_hand(Side::Right)).unwrap();
     assert_eq!(sparse, bodyparts.to_sparse(&dense.dense_to_sparse).unwrap());
+    assert!(!sparse.all().is_empty());
     let text = std::fs::read_to_string(dir.join("contact_vertices_bodyparts.json")).unwrap();
     for r in REGIONS {
         assert!(text.contains(&format!("\"{}\"", r.name())), "{text}");
@@ -280,7 +280,6 @@ fn annotate_tool_in_headless_chromium_paints_transfers_saves_and_fits() {
         want,
         "the painted vertices are the script's"
     );
-    assert!(!sparse.all().is_empty());
     let m = &s.sample.object.mesh;
     let pico = hopgpu::fit::pico::load(
         &dir.join("corresponding_contacts.json"),

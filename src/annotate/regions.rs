@@ -96,11 +96,10 @@ impl BodyParts {
         v
     }
 
-    /// The MANO image of dense lists through `dense_to_sparse` ([3106] MANO ids): each MANO
-    /// vertex that a listed dense vertex maps to, under **one** region — the region most of
-    /// its listed dense vertices are in (ties: [`REGIONS`] order) — so that, like the dense
-    /// file, no id is under two regions (several dense vertices share a MANO vertex, and at a
-    /// region border they can be in different regions); sorted per region.
+    /// The MANO image of dense lists through `dense_to_sparse` ([3106] MANO ids): per region,
+    /// the sorted distinct MANO vertices its dense vertices map to. Several dense vertices
+    /// share a MANO vertex, so at a region border one MANO vertex can be under two regions
+    /// (which [`BodyParts::parse`] accepts in a sparse file).
     pub fn to_sparse(&self, dense_to_sparse: &[u32]) -> Result<BodyParts> {
         if dense_to_sparse.len() != NUM_DENSE_VERTS {
             return Err(Error::shape(
@@ -109,9 +108,9 @@ impl BodyParts {
                 format!("[{}]", dense_to_sparse.len()),
             ));
         }
-        // votes[m][k]: listed dense vertices of region k that map to MANO vertex m.
-        let mut votes = vec![[0u32; 3]; NUM_VERTS];
+        let mut out = BodyParts::default();
         for (k, list) in self.lists.iter().enumerate() {
+            let mut s = Vec::with_capacity(list.len());
             for &d in list {
                 let m = *dense_to_sparse.get(d as usize).ok_or_else(|| {
                     Error::Invalid(format!(
@@ -124,15 +123,11 @@ impl BodyParts {
                         "dense → sparse map: entry {d} = {m} is past the {NUM_VERTS} MANO vertices"
                     )));
                 }
-                votes[m as usize][k] += 1;
+                s.push(m);
             }
-        }
-        let mut out = BodyParts::default();
-        for (m, v) in votes.iter().enumerate() {
-            let best = (0..3).fold(0, |b, k| if v[k] > v[b] { k } else { b });
-            if v[best] > 0 {
-                out.lists[best].push(m as u32);
-            }
+            s.sort_unstable();
+            s.dedup();
+            out.lists[k] = s;
         }
         Ok(out)
     }
@@ -157,8 +152,9 @@ impl BodyParts {
     /// Parses a bodyparts (`vertices` = 3106) or sparse (`vertices` = 778) file's text;
     /// `source` names it in errors. Refused, naming the key and position: anything but an
     /// object of the three region keys, a list of other than non-negative integers, an id at
-    /// or past `vertices`, and an id listed under two regions. Duplicates within a region are
-    /// merged.
+    /// or past `vertices`, and — in a bodyparts file — an id listed under two regions (a
+    /// dense vertex is in one region; a sparse file's MANO vertex can be the image of dense
+    /// vertices of two, see [`BodyParts::to_sparse`]). Duplicates within a region are merged.
     pub fn parse(source: &str, text: &str, vertices: usize) -> Result<BodyParts> {
         let bad = |m: String| Error::format(source, format!("contact vertices: {m}"));
         let json: serde_json::Value =
@@ -188,7 +184,7 @@ impl BodyParts {
                     )));
                 }
                 match owner[id as usize] {
-                    Some(o) if o != region => {
+                    Some(o) if o != region && vertices == NUM_DENSE_VERTS => {
                         return Err(bad(format!(
                             "`{key}[{i}]` = {id} is also listed under `{}`",
                             o.name()
