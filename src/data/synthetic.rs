@@ -88,8 +88,10 @@ pub struct SynthConfig {
     /// towards the image centre — and a little down, as a head-mounted camera sees a hand
     /// holding something) turned by the seed's uniformly random rotation with its angle scaled
     /// from [0, π] to [0, [`EGOCENTRIC_SPREAD_RAD`]] (the same draw, so nothing else of the seed
-    /// changes), instead of that uniformly random rotation itself. The second hand still faces
-    /// the object from the other side (± 30°).
+    /// changes), instead of that uniformly random rotation itself; the second hand starts from
+    /// its side's egocentric orientation turned the same way by its own draw, then, as always,
+    /// is turned (the smallest rotation) to face the object from the other side (± 30°) — a
+    /// small turn, as the two egocentric palms face each other.
     pub egocentric_hands: bool,
 }
 
@@ -993,15 +995,18 @@ impl Generator {
             .collect();
         let (oc, orad) = centre_radius(&obj_c);
         // First hand: the object approaches its palm along the normal.
-        let o1 = rng.rotation();
-        let o1 = if egocentric {
-            let aa = rot::matrix_to_axis_angle(o1);
+        // A uniform draw, or (egocentric) the same draw's axis with its angle scaled to the
+        // spread, applied to the side's egocentric orientation.
+        let orientation = |draw: [f64; 9], side: Side| {
+            if !egocentric {
+                return draw;
+            }
+            let aa = rot::matrix_to_axis_angle(draw);
             let turn = scale(aa, EGOCENTRIC_SPREAD_RAD / std::f64::consts::PI);
-            let ego = egocentric_orientation(self.model(sides[0]), sides[0]);
+            let ego = egocentric_orientation(self.model(side), side);
             rot::matmul3(&rot::axis_angle_to_matrix(turn), &ego)
-        } else {
-            o1
         };
+        let o1 = orientation(rng.rotation(), sides[0]);
         let mut h1 = self.grasp_hand(sides[0], rng, o1);
         let (v0, j0) = self.forward0(&h1);
         let (palm, n) = palm_frame(&j0, &v0);
@@ -1023,7 +1028,7 @@ impl Generator {
             .collect();
         let mut hands = vec![h1];
         if sides.len() == 2 {
-            let o2 = rng.rotation();
+            let o2 = orientation(rng.rotation(), sides[1]);
             let mut h2 = self.grasp_hand(sides[1], rng, o2);
             let (v, j) = self.forward0(&h2);
             let (_, n2) = palm_frame(&j, &v);
