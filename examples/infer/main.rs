@@ -38,10 +38,12 @@ usage: infer [--image IMAGE | --frames DIR] [--weights FILE [--map MAP]] [--conf
              [--object-class NAME] [--mano-right FILE] [--mano-left FILE] [--out DIR] [--help]
 
 HOPformer inference on one image or a sequence of frames. With no arguments: the sample image
-shipped in examples/infer/sample.png (a held-out synthetic render), the embedded default model
+shipped in examples/infer/sample.png (a held-out synthetic render) with its hand boxes
+(examples/infer/sample.hand_boxes.json, HOPformer's protocol), the embedded default model
 (examples/infer/default.safetensors: the `tiny-synthetic` config TRAINED BY THIS PROJECT on
-synthetic renders with examples/train — not the paper's checkpoint, and not meant for real
-photos), the synthetic stand-in hands, output in out/infer.
+synthetic renders with examples/train under HOPformer's protocol, so give it --hand-boxes — not
+the paper's checkpoint, and not meant for real photos), the synthetic stand-in hands, output in
+out/infer.
 
   --image      PNG or JPEG
   --frames     a folder of frames (.png/.jpg, sorted by name, all one size; e.g. a video's
@@ -109,12 +111,16 @@ fn parse() -> Result<Option<Args>, String> {
         mano: [None, None],
         out: PathBuf::from("out/infer"),
     };
+    let mut image_given = false;
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         let mut value = |n: &str| it.next().ok_or_else(|| format!("{n} needs a value"));
         match arg.as_str() {
             "--help" | "-h" => return Ok(None),
-            "--image" => a.image = PathBuf::from(value("--image")?),
+            "--image" => {
+                a.image = PathBuf::from(value("--image")?);
+                image_given = true;
+            }
             "--frames" => a.frames = Some(PathBuf::from(value("--frames")?)),
             "--weights" => a.weights = Some(PathBuf::from(value("--weights")?)),
             "--config" => {
@@ -154,6 +160,12 @@ fn parse() -> Result<Option<Args>, String> {
             "--bbox (shared crop) and --hand-boxes (HOPformer's protocol) exclude each other"
                 .into(),
         );
+    }
+    if !image_given && a.frames.is_none() && a.bbox.is_none() && a.hand_boxes.is_none() {
+        // The sample's hand boxes (its labels'), under which the default model was trained.
+        let boxes =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/infer/sample.hand_boxes.json");
+        a.hand_boxes = Some(boxes.display().to_string());
     }
     Ok(Some(a))
 }
