@@ -4,8 +4,8 @@
 //! 56-pixel object view, 16 object tokens) and `tiny` (224 px, 256 tokens, the same widths;
 //! its object backbone cannot train end to end: its grid is interpolated).
 //!
-//! `cargo bench --bench train [-- quick] [-- batches 8,32]`; `HOPGPU_PROFILE=1` adds the
-//! slowest kernels of one step.
+//! `name value unit` lines, the adapter first. `cargo bench --bench train [-- quick] [-- batches
+//! 8,32]`; `HOPGPU_PROFILE=1` adds the slowest kernels of one step.
 
 use std::time::Instant;
 
@@ -80,12 +80,12 @@ fn main() -> hopgpu::Result<()> {
             })
             .collect::<hopgpu::Result<_>>()?;
         let ht = samples[0].hand_tokens.len() / c.head.hand_dim;
-        println!("{}: backbone tokens {cache:.1} images/s", c.name);
+        println!("{}_token_cache {cache:.1} images/s", c.name);
         let modes = [
-            ("head (frozen backbones)", false, false),
-            ("head + object backbone", true, false),
-            ("head + hand backbone", false, true),
-            ("head + both backbones", true, true),
+            ("frozen", false, false),
+            ("object", true, false),
+            ("hand", false, true),
+            ("both", true, true),
         ];
         for (&b, (mode, object, hand)) in batches.iter().flat_map(|b| modes.map(|m| (b, m))) {
             if object && c.object_backbone.image_size != c.object_input {
@@ -121,8 +121,8 @@ fn main() -> hopgpu::Result<()> {
             }
             let secs = t0.elapsed().as_secs_f64() / reps as f64;
             println!(
-                "  batch {b:>3}, {}: {:.1} samples/s ({:.0} ms/step, {} dispatches per {k}-step submit)",
-                mode,
+                "{}_train_batch{b}_{mode} {:.1} samples/s ({:.0} ms/step, {} dispatches per {k}-step submit)",
+                c.name,
                 (b * k) as f64 / secs,
                 secs * 1e3 / k as f64,
                 t.dispatch_count()
