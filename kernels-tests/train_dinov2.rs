@@ -28,7 +28,8 @@ fn config(swiglu: bool) -> Dinov2Config {
     }
 }
 
-fn store_of(table: &ParamTable, base: &WeightStore, flat: &[f32]) -> WeightStore {
+/// `base` with the tensors of `table` replaced by those of the flat parameters `flat`.
+pub fn store_of(table: &ParamTable, base: &WeightStore, flat: &[f32]) -> WeightStore {
     let (_, mut tensors, meta) = base.clone().into_parts();
     for (n, s, d) in table.unflatten(flat).unwrap() {
         tensors.insert(
@@ -83,28 +84,43 @@ fn check(c: Dinov2Config, seed: u64) {
         y.iter().zip(&r).map(|(a, b)| *a as f64 * *b as f64).sum()
     };
     let gp = g.download(&grads).unwrap();
+    check_segment_gradients("DINOv2", &table, &flat, &gp, f, 5e-3);
+}
+
+/// Every segment of `table` has a finite gradient in `grads`, and its first, middle and last
+/// entries match central differences (step 1e-2) of `f` at `flat` within `tol` (relative).
+pub fn check_segment_gradients(
+    what: &str,
+    table: &ParamTable,
+    flat: &[f32],
+    grads: &[f32],
+    f: impl Fn(&[f32]) -> f64,
+    tol: f64,
+) {
     let (mut got, mut fd) = (Vec::new(), Vec::new());
     for seg in table.segments() {
         let n = seg.numel();
         assert!(
-            gp[seg.offset..seg.offset + n].iter().all(|v| v.is_finite()),
-            "gradient of `{}` is not finite",
+            grads[seg.offset..seg.offset + n]
+                .iter()
+                .all(|v| v.is_finite()),
+            "{what}: gradient of `{}` is not finite",
             seg.tensor
         );
         for pick in [0, n / 2, n - 1] {
             let i = seg.offset + pick;
             let h = 1e-2f32;
-            let (mut up, mut down) = (flat.clone(), flat.clone());
+            let (mut up, mut down) = (flat.to_vec(), flat.to_vec());
             up[i] += h;
             down[i] -= h;
-            got.push(gp[i]);
+            got.push(grads[i]);
             fd.push(((f(&up) - f(&down)) / (2.0 * h as f64)) as f32);
         }
     }
     let e = rel_err(&got, &fd);
     assert!(
-        e < 5e-3,
-        "DINOv2 parameter gradients vs central differences: {e:.2e}"
+        e < tol,
+        "{what} parameter gradients vs central differences: {e:.2e}"
     );
 }
 

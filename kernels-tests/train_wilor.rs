@@ -4,6 +4,7 @@
 
 use crate::common::*;
 use crate::hopformer::random_file;
+use crate::train_dinov2::{check_segment_gradients, store_of};
 use hopgpu::hopformer::wilor::{cpu_forward, WilorVit, WilorVitConfig};
 use hopgpu::nn::{Loader, WeightStore};
 use hopgpu::train::params::ParamTable;
@@ -25,21 +26,6 @@ fn config(mano_tokens: bool) -> WilorVitConfig {
         mano_tokens,
         ..WilorVitConfig::full()
     }
-}
-
-fn store_of(table: &ParamTable, base: &WeightStore, flat: &[f32]) -> WeightStore {
-    let (_, mut tensors, meta) = base.clone().into_parts();
-    for (n, s, d) in table.unflatten(flat).unwrap() {
-        tensors.insert(
-            n,
-            hopgpu::nn::HostTensor {
-                shape: s,
-                dtype: hopgpu::DType::F32,
-                bytes: d.iter().flat_map(|v| v.to_le_bytes()).collect(),
-            },
-        );
-    }
-    WeightStore::from_tensors("perturbed", tensors, meta)
 }
 
 fn check(c: WilorVitConfig, seed: u64) {
@@ -94,29 +80,7 @@ fn check(c: WilorVitConfig, seed: u64) {
         y.iter().zip(&r).map(|(a, b)| *a as f64 * *b as f64).sum()
     };
     let gp = g.download(&grads).unwrap();
-    let (mut got, mut fd) = (Vec::new(), Vec::new());
-    for seg in table.segments() {
-        let n = seg.numel();
-        assert!(
-            gp[seg.offset..seg.offset + n].iter().all(|v| v.is_finite()),
-            "gradient of `{}` is not finite",
-            seg.tensor
-        );
-        for pick in [0, n / 2, n - 1] {
-            let i = seg.offset + pick;
-            let h = 1e-2f32;
-            let (mut up, mut down) = (flat.clone(), flat.clone());
-            up[i] += h;
-            down[i] -= h;
-            got.push(gp[i]);
-            fd.push(((f(&up) - f(&down)) / (2.0 * h as f64)) as f32);
-        }
-    }
-    let e = rel_err(&got, &fd);
-    assert!(
-        e < 5e-3,
-        "WiLoR parameter gradients vs central differences: {e:.2e}"
-    );
+    check_segment_gradients("WiLoR", &table, &flat, &gp, f, 5e-3);
 }
 
 #[test]
