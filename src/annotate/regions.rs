@@ -96,7 +96,7 @@ impl BodyParts {
         v
     }
 
-    /// The MANO image of dense lists through `dense_to_sparse` ([3106] MANO ids): per region,
+    /// The MANO image of dense lists through `dense_to_sparse` (\[3106\] MANO ids): per region,
     /// the sorted distinct MANO vertices its dense vertices map to. Several dense vertices
     /// share a MANO vertex, so at a region border one MANO vertex can be under two regions
     /// (which [`BodyParts::parse`] accepts in a sparse file).
@@ -211,7 +211,7 @@ impl BodyParts {
 /// The region of every dense-hand vertex.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct HandRegions {
-    /// [3106] regions, dense numbering.
+    /// \[3106\] regions, dense numbering.
     pub of_vertex: Vec<Region>,
 }
 

@@ -3,11 +3,11 @@
 //! query / key / value projections, GELU MLP or SwiGLU), the final LayerNorm — the same
 //! computation as `hopformer::dinov2::Dinov2::forward` at the checkpoint's native position
 //! grid (no interpolation: train at `image_size`), no register tokens. Weights are
-//! [`Param`]s named as in the checkpoint, so a trained table saves to a file the inference
+//! [`Param`](super::tape::Param)s named as in the checkpoint, so a trained table saves to a file the inference
 //! path loads unchanged. The twin for tests is `hopformer::dinov2::cpu_forward`.
 
 use super::params::ParamTable;
-use super::tape::{Param, ParamViews, Tape};
+use super::tape::{ParamViews, Scope, Tape};
 use crate::error::{Error, Result};
 use crate::gpu::{PlanBuilder, Value};
 use crate::hopformer::dinov2::Dinov2Config;
@@ -57,14 +57,12 @@ pub fn record_dinov2(
     let (b, d) = (s[0], c.hidden_size);
     let g = c.native_grid();
     let n = g * g;
-    let p = |plan: &mut PlanBuilder, name: &str| -> Result<Param> {
-        views.whole(plan, &format!("{prefix}{name}"))
-    };
+    let scope = Scope { views, prefix };
     let pw_name = format!("{prefix}embeddings.patch_embeddings.projection.weight");
     let pw = views.whole(plan, &pw_name)?;
     let k = c.num_channels * c.patch_size * c.patch_size;
     let pw_grad = views.grad_as(plan, &pw_name, 0, &[d, k])?;
-    let pb = p(plan, "embeddings.patch_embeddings.projection.bias")?;
+    let pb = scope.whole(plan, "embeddings.patch_embeddings.projection.bias")?;
     let patches = tape.patch_embed(
         plan,
         pixels,
@@ -75,10 +73,10 @@ pub fn record_dinov2(
         0,
         "dinov2.patches",
     )?;
-    let pos = p(plan, "embeddings.position_embeddings")?;
+    let pos = scope.whole(plan, "embeddings.position_embeddings")?;
     let pos0 = tape.param_rows(plan, pos, (0, 1, d), "dinov2.pos[0]")?;
     let pos_n = tape.param_rows(plan, pos, (1, n, d), "dinov2.pos[1:]")?;
-    let cls = p(plan, "embeddings.cls_token")?;
+    let cls = scope.whole(plan, "embeddings.cls_token")?;
     let cls = tape.param_rows(plan, cls, (0, 1, d), "dinov2.cls")?;
     let cls = tape.add(plan, cls, pos0, "dinov2.cls+pos")?;
     let patches = tape.add_broadcast(plan, patches, pos_n, "dinov2.patches+pos")?;
@@ -90,21 +88,10 @@ pub fn record_dinov2(
     let act = Activation::from_name(&c.hidden_act)?;
     for i in 0..c.num_hidden_layers {
         let l = format!("encoder.layer.{i}.");
-        let linear =
-            |plan: &mut PlanBuilder, tape: &mut Tape, x: Value, n: &str| -> Result<Value> {
-                let w = p(plan, &format!("{l}{n}.weight"))?;
-                let bias = p(plan, &format!("{l}{n}.bias"))?;
-                tape.linear(plan, x, w, Some(bias), &format!("dinov2.{l}{n}"))
-            };
-        let norm = |plan: &mut PlanBuilder, tape: &mut Tape, x: Value, n: &str| -> Result<Value> {
-            let gw = p(plan, &format!("{l}{n}.weight"))?;
-            let gb = p(plan, &format!("{l}{n}.bias"))?;
-            tape.layernorm(plan, x, gw, gb, eps, &format!("dinov2.{l}{n}"))
-        };
-        let h = norm(plan, tape, x, "norm1")?;
-        let q = linear(plan, tape, h, "attention.attention.query")?;
-        let k = linear(plan, tape, h, "attention.attention.key")?;
-        let v = linear(plan, tape, h, "attention.attention.value")?;
+        let h = scope.layernorm(plan, tape, x, &format!("{l}norm1"), eps)?;
+        let q = scope.linear(plan, tape, h, &format!("{l}attention.attention.query"))?;
+        let k = scope.linear(plan, tape, h, &format!("{l}attention.attention.key"))?;
+        let v = scope.linear(plan, tape, h, &format!("{l}attention.attention.value"))?;
         let desc = AttentionDesc {
             batch: b,
             t,
@@ -118,23 +105,21 @@ pub fn record_dinov2(
             out: Rows::packed(0, t, d),
         };
         let a = tape.attention(plan, &desc, (q, k, v), &format!("dinov2.{l}context"))?;
-        let a = linear(plan, tape, a, "attention.output.dense")?;
-        let ls1 = p(plan, &format!("{l}layer_scale1.lambda1"))?;
+        let a = scope.linear(plan, tape, a, &format!("{l}attention.output.dense"))?;
+        let ls1 = scope.whole(plan, &format!("{l}layer_scale1.lambda1"))?;
         x = tape.add_scaled(plan, x, a, ls1, &format!("dinov2.{l}res1"))?;
-        let h = norm(plan, tape, x, "norm2")?;
+        let h = scope.layernorm(plan, tape, x, &format!("{l}norm2"), eps)?;
         let f = if c.use_swiglu_ffn {
-            let gu = linear(plan, tape, h, "mlp.weights_in")?;
+            let gu = scope.linear(plan, tape, h, &format!("{l}mlp.weights_in"))?;
             let sw = tape.swiglu(plan, gu, &format!("dinov2.{l}swiglu"))?;
-            linear(plan, tape, sw, "mlp.weights_out")?
+            scope.linear(plan, tape, sw, &format!("{l}mlp.weights_out"))?
         } else {
-            let f = linear(plan, tape, h, "mlp.fc1")?;
+            let f = scope.linear(plan, tape, h, &format!("{l}mlp.fc1"))?;
             let f = tape.activation(plan, act, f, &format!("dinov2.{l}act"))?;
-            linear(plan, tape, f, "mlp.fc2")?
+            scope.linear(plan, tape, f, &format!("{l}mlp.fc2"))?
         };
-        let ls2 = p(plan, &format!("{l}layer_scale2.lambda1"))?;
+        let ls2 = scope.whole(plan, &format!("{l}layer_scale2.lambda1"))?;
         x = tape.add_scaled(plan, x, f, ls2, &format!("dinov2.{l}out"))?;
     }
-    let gw = p(plan, "layernorm.weight")?;
-    let gb = p(plan, "layernorm.bias")?;
-    tape.layernorm(plan, x, gw, gb, eps, "dinov2.last_hidden_state")
+    scope.layernorm(plan, tape, x, "layernorm", eps)
 }

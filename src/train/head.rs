@@ -1,12 +1,12 @@
 //! The HOPformer head's training forward on a [`Tape`]: the same computation as
 //! `hopformer::head::HopformerHead::forward` (hand MLP, W_o, the torch decoder, the residual,
 //! aggregation over the token axis, LayerNorm, per-token MLP heads, the class head on the mean
-//! residual token), with every weight a [`Param`] of the flat parameter tensor, named as in the
+//! residual token), with every weight a [`Param`](super::tape::Param) of the flat parameter tensor, named as in the
 //! checkpoint (`weights-format/SPEC.md`), so a trained table saves to a file the inference path
 //! loads unchanged. The head's twin for tests is `hopformer::head::cpu::forward`.
 
 use super::params::ParamTable;
-use super::tape::{Param, ParamViews, Tape};
+use super::tape::{ParamViews, Scope, Tape};
 use crate::error::{Error, Result};
 use crate::gpu::{PlanBuilder, Value};
 use crate::hopformer::head::{self, HeadConfig, HeadOutputs, OUTPUT_TOKENS, TOKEN_HEADS};
@@ -30,47 +30,17 @@ pub fn head_table(c: &HeadConfig, prefix: &str, table: &mut ParamTable) -> Resul
     Ok(())
 }
 
-struct Ctx<'v, 'a> {
-    views: &'v ParamViews<'a>,
-    prefix: &'v str,
-}
-
-impl Ctx<'_, '_> {
-    fn p(&self, plan: &mut PlanBuilder, name: &str, row: usize) -> Result<Param> {
-        self.views
-            .param(plan, &format!("{}{name}", self.prefix), row)
-    }
-
-    fn linear(
-        &self,
-        plan: &mut PlanBuilder,
-        tape: &mut Tape,
-        x: Value,
-        name: &str,
-    ) -> Result<Value> {
-        let w = self.p(plan, &format!("{name}.weight"), 0)?;
-        let b = self.p(plan, &format!("{name}.bias"), 0)?;
-        tape.linear(plan, x, w, Some(b), &format!("{}{name}", self.prefix))
-    }
-
-    fn mlp(&self, plan: &mut PlanBuilder, tape: &mut Tape, x: Value, name: &str) -> Result<Value> {
-        let h = self.linear(plan, tape, x, &format!("{name}.fc1"))?;
-        let h = tape.activation(plan, Activation::Gelu, h, &format!("{name}.gelu"))?;
-        self.linear(plan, tape, h, &format!("{name}.fc2"))
-    }
-
-    fn norm(
-        &self,
-        plan: &mut PlanBuilder,
-        tape: &mut Tape,
-        x: Value,
-        name: &str,
-        eps: f32,
-    ) -> Result<Value> {
-        let g = self.p(plan, &format!("{name}.weight"), 0)?;
-        let b = self.p(plan, &format!("{name}.bias"), 0)?;
-        tape.layernorm(plan, x, g, b, eps, &format!("{}{name}", self.prefix))
-    }
+/// Two Linear layers with a GELU between (`{name}.fc1`, `{name}.fc2`).
+fn mlp(
+    ctx: &Scope,
+    plan: &mut PlanBuilder,
+    tape: &mut Tape,
+    x: Value,
+    name: &str,
+) -> Result<Value> {
+    let h = ctx.linear(plan, tape, x, &format!("{name}.fc1"))?;
+    let h = tape.activation(plan, Activation::Gelu, h, &format!("{name}.gelu"))?;
+    ctx.linear(plan, tape, h, &format!("{name}.fc2"))
 }
 
 fn desc(c: &HeadConfig, b: usize, t: usize, s: usize, q: Rows, k: Rows, v: Rows) -> AttentionDesc {
@@ -91,7 +61,7 @@ fn desc(c: &HeadConfig, b: usize, t: usize, s: usize, q: Rows, k: Rows, v: Rows)
 
 /// One torch `TransformerDecoderLayer` (batch_first, dropout off), post-norm or pre-norm.
 fn decoder_layer(
-    ctx: &Ctx,
+    ctx: &Scope,
     plan: &mut PlanBuilder,
     tape: &mut Tape,
     c: &HeadConfig,
@@ -105,8 +75,8 @@ fn decoder_layer(
     let eps = c.layer_norm_eps;
     let act = Activation::from_name(&c.activation)?;
     let self_attn = |plan: &mut PlanBuilder, tape: &mut Tape, h: Value| -> Result<Value> {
-        let wq = ctx.p(plan, &format!("{p}.self_attn.in_proj_weight"), 0)?;
-        let bq = ctx.p(plan, &format!("{p}.self_attn.in_proj_bias"), 0)?;
+        let wq = ctx.param(plan, &format!("{p}.self_attn.in_proj_weight"), 0)?;
+        let bq = ctx.param(plan, &format!("{p}.self_attn.in_proj_bias"), 0)?;
         let qkv = tape.linear(plan, h, wq, Some(bq), &format!("{p}.self_attn.qkv"))?;
         let d = desc(
             c,
@@ -122,10 +92,10 @@ fn decoder_layer(
     };
     let cross_attn = |plan: &mut PlanBuilder, tape: &mut Tape, h: Value| -> Result<Value> {
         let n = format!("{p}.multihead_attn");
-        let wq = ctx.p(plan, &format!("{n}.in_proj_weight"), 0)?;
-        let bq = ctx.p(plan, &format!("{n}.in_proj_bias"), 0)?;
-        let wkv = ctx.p(plan, &format!("{n}.in_proj_weight"), w)?;
-        let bkv = ctx.p(plan, &format!("{n}.in_proj_bias"), w)?;
+        let wq = ctx.param(plan, &format!("{n}.in_proj_weight"), 0)?;
+        let bq = ctx.param(plan, &format!("{n}.in_proj_bias"), 0)?;
+        let wkv = ctx.param(plan, &format!("{n}.in_proj_weight"), w)?;
+        let bkv = ctx.param(plan, &format!("{n}.in_proj_bias"), w)?;
         let q = tape.linear(plan, h, wq, Some(bq), &format!("{n}.q"))?;
         let kv = tape.linear(plan, mem, wkv, Some(bkv), &format!("{n}.kv"))?;
         let d = desc(
@@ -147,25 +117,25 @@ fn decoder_layer(
     };
     let mut x = x;
     if c.norm_first {
-        let h = ctx.norm(plan, tape, x, &format!("{p}.norm1"), eps)?;
+        let h = ctx.layernorm(plan, tape, x, &format!("{p}.norm1"), eps)?;
         let a = self_attn(plan, tape, h)?;
         x = tape.add(plan, x, a, &format!("{p}.res1"))?;
-        let h = ctx.norm(plan, tape, x, &format!("{p}.norm2"), eps)?;
+        let h = ctx.layernorm(plan, tape, x, &format!("{p}.norm2"), eps)?;
         let a = cross_attn(plan, tape, h)?;
         x = tape.add(plan, x, a, &format!("{p}.res2"))?;
-        let h = ctx.norm(plan, tape, x, &format!("{p}.norm3"), eps)?;
+        let h = ctx.layernorm(plan, tape, x, &format!("{p}.norm3"), eps)?;
         let f = ffn(plan, tape, h)?;
         tape.add(plan, x, f, &format!("{p}.out"))
     } else {
         let a = self_attn(plan, tape, x)?;
         let r = tape.add(plan, x, a, &format!("{p}.res1"))?;
-        x = ctx.norm(plan, tape, r, &format!("{p}.norm1"), eps)?;
+        x = ctx.layernorm(plan, tape, r, &format!("{p}.norm1"), eps)?;
         let a = cross_attn(plan, tape, x)?;
         let r = tape.add(plan, x, a, &format!("{p}.res2"))?;
-        x = ctx.norm(plan, tape, r, &format!("{p}.norm2"), eps)?;
+        x = ctx.layernorm(plan, tape, r, &format!("{p}.norm2"), eps)?;
         let f = ffn(plan, tape, x)?;
         let r = tape.add(plan, x, f, &format!("{p}.res3"))?;
-        ctx.norm(plan, tape, r, &format!("{p}.norm3"), eps)
+        ctx.layernorm(plan, tape, r, &format!("{p}.norm3"), eps)
     }
 }
 
@@ -203,8 +173,8 @@ pub fn record_head(
             ))
         }
     }
-    let ctx = Ctx { views, prefix };
-    let x_h = ctx.mlp(plan, tape, hand_tokens, "hand_mlp")?;
+    let ctx = Scope { views, prefix };
+    let x_h = mlp(&ctx, plan, tape, hand_tokens, "hand_mlp")?;
     let x_o = ctx.linear(plan, tape, object_tokens, "w_o")?;
     let mut x = x_o;
     for i in 0..c.layers {
@@ -219,7 +189,7 @@ pub fn record_head(
     }
     let z = tape.transpose(plan, a, "head.aggregated")?;
     debug_assert_eq!(plan.shape(z)[1], OUTPUT_TOKENS);
-    let z = ctx.norm(plan, tape, z, "norm", c.layer_norm_eps)?;
+    let z = ctx.layernorm(plan, tape, z, "norm", c.layer_norm_eps)?;
     let names: Vec<String> = TOKEN_HEADS
         .iter()
         .map(|h| format!("head.{}.tokens", h.0))
@@ -232,10 +202,10 @@ pub fn record_head(
     let parts = tape.split_tokens(plan, z, &counts)?;
     let mut tokens = Vec::with_capacity(TOKEN_HEADS.len());
     for ((name, ..), sel) in TOKEN_HEADS.iter().zip(parts) {
-        tokens.push(ctx.mlp(plan, tape, sel, &format!("heads.{name}"))?);
+        tokens.push(mlp(&ctx, plan, tape, sel, &format!("heads.{name}"))?);
     }
     let mean = tape.mean_tokens(plan, res, mean_weights, "head.object_mean")?;
-    let class_logits = ctx.mlp(plan, tape, mean, "class_head")?;
+    let class_logits = mlp(&ctx, plan, tape, mean, "class_head")?;
     let tokens: [Value; 9] = tokens
         .try_into()
         .map_err(|_| Error::Invalid("head count".into()))?;

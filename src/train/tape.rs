@@ -84,6 +84,56 @@ impl ParamViews<'_> {
     }
 }
 
+/// The parameters under one checkpoint prefix (`head.`, `object_backbone.`, …) and the tape
+/// ops whose weights are `{name}.weight` / `{name}.bias` there; ops are labelled
+/// `{prefix}{name}`.
+pub struct Scope<'v, 'a> {
+    /// The flat tensors and their layout.
+    pub views: &'v ParamViews<'a>,
+    /// Prefix of every tensor name.
+    pub prefix: &'v str,
+}
+
+impl Scope<'_, '_> {
+    /// The segment of `{prefix}{name}` from row `first_row` ([`ParamViews::param`]).
+    pub fn param(&self, plan: &mut PlanBuilder, name: &str, first_row: usize) -> Result<Param> {
+        self.views
+            .param(plan, &format!("{}{name}", self.prefix), first_row)
+    }
+
+    /// The whole tensor `{prefix}{name}`.
+    pub fn whole(&self, plan: &mut PlanBuilder, name: &str) -> Result<Param> {
+        self.param(plan, name, 0)
+    }
+
+    /// `x · Wᵀ + b` with `{name}.weight` and `{name}.bias`.
+    pub fn linear(
+        &self,
+        plan: &mut PlanBuilder,
+        tape: &mut Tape,
+        x: Value,
+        name: &str,
+    ) -> Result<Value> {
+        let w = self.whole(plan, &format!("{name}.weight"))?;
+        let b = self.whole(plan, &format!("{name}.bias"))?;
+        tape.linear(plan, x, w, Some(b), &format!("{}{name}", self.prefix))
+    }
+
+    /// LayerNorm with `{name}.weight` and `{name}.bias`.
+    pub fn layernorm(
+        &self,
+        plan: &mut PlanBuilder,
+        tape: &mut Tape,
+        x: Value,
+        name: &str,
+        eps: f32,
+    ) -> Result<Value> {
+        let g = self.whole(plan, &format!("{name}.weight"))?;
+        let b = self.whole(plan, &format!("{name}.bias"))?;
+        tape.layernorm(plan, x, g, b, eps, &format!("{}{name}", self.prefix))
+    }
+}
+
 #[derive(Debug)]
 enum Op {
     Linear {

@@ -9,10 +9,10 @@
 //! values: those embeddings, the `init_*` buffers and WiLoR's own MANO heads (`decpose`,
 //! `decshape`, `deccam`, which HOPformer does not read) are not in the trained table, so a
 //! saved checkpoint keeps the base model's and inference computes the same query tokens.
-//! Every other tensor is a [`Param`] named as in the checkpoint.
+//! Every other tensor is a [`Param`](super::tape::Param) named as in the checkpoint.
 
 use super::params::ParamTable;
-use super::tape::{Param, ParamViews, Tape};
+use super::tape::{ParamViews, Scope, Tape};
 use crate::error::{Error, Result};
 use crate::gpu::{PlanBuilder, Value};
 use crate::hopformer::wilor::WilorVitConfig;
@@ -84,13 +84,11 @@ pub fn record_wilor(
             ))
         }
     }
-    let p = |plan: &mut PlanBuilder, name: &str| -> Result<Param> {
-        views.whole(plan, &format!("{prefix}{name}"))
-    };
+    let scope = Scope { views, prefix };
     let pw_name = format!("{prefix}patch_embed.proj.weight");
     let pw = views.whole(plan, &pw_name)?;
     let pw_grad = views.grad_as(plan, &pw_name, 0, &[d, 3 * c.patch * c.patch])?;
-    let pb = p(plan, "patch_embed.proj.bias")?;
+    let pb = scope.whole(plan, "patch_embed.proj.bias")?;
     let patches = tape.patch_embed(
         plan,
         pixels,
@@ -101,7 +99,7 @@ pub fn record_wilor(
         c.padding,
         "wilor.patches",
     )?;
-    let pos = p(plan, "pos_embed")?;
+    let pos = scope.whole(plan, "pos_embed")?;
     let pos0 = tape.param_rows(plan, pos, (0, 1, d), "wilor.pos[0]")?;
     let pos_n = tape.param_rows(plan, pos, (1, n, d), "wilor.pos[1:]")?;
     let x = tape.add_broadcast(plan, patches, pos_n, "wilor.patches+pos[1:]")?;
@@ -115,19 +113,8 @@ pub fn record_wilor(
     let dh = d / heads;
     for i in 0..c.depth {
         let l = format!("blocks.{i}.");
-        let linear =
-            |plan: &mut PlanBuilder, tape: &mut Tape, x: Value, n: &str| -> Result<Value> {
-                let w = p(plan, &format!("{l}{n}.weight"))?;
-                let bias = p(plan, &format!("{l}{n}.bias"))?;
-                tape.linear(plan, x, w, Some(bias), &format!("wilor.{l}{n}"))
-            };
-        let norm = |plan: &mut PlanBuilder, tape: &mut Tape, x: Value, n: &str| -> Result<Value> {
-            let gw = p(plan, &format!("{l}{n}.weight"))?;
-            let gb = p(plan, &format!("{l}{n}.bias"))?;
-            tape.layernorm(plan, x, gw, gb, c.eps, &format!("wilor.{l}{n}"))
-        };
-        let h = norm(plan, tape, x, "norm1")?;
-        let qkv = linear(plan, tape, h, "attn.qkv")?;
+        let h = scope.layernorm(plan, tape, x, &format!("{l}norm1"), c.eps)?;
+        let qkv = scope.linear(plan, tape, h, &format!("{l}attn.qkv"))?;
         let desc = AttentionDesc {
             batch: b,
             t,
@@ -141,17 +128,15 @@ pub fn record_wilor(
             out: Rows::packed(0, t, d),
         };
         let a = tape.attention(plan, &desc, (qkv, qkv, qkv), &format!("wilor.{l}context"))?;
-        let a = linear(plan, tape, a, "attn.proj")?;
+        let a = scope.linear(plan, tape, a, &format!("{l}attn.proj"))?;
         x = tape.add(plan, x, a, &format!("wilor.{l}res1"))?;
-        let h = norm(plan, tape, x, "norm2")?;
-        let f = linear(plan, tape, h, "mlp.fc1")?;
+        let h = scope.layernorm(plan, tape, x, &format!("{l}norm2"), c.eps)?;
+        let f = scope.linear(plan, tape, h, &format!("{l}mlp.fc1"))?;
         let f = tape.activation(plan, Activation::Gelu, f, &format!("wilor.{l}gelu"))?;
-        let f = linear(plan, tape, f, "mlp.fc2")?;
+        let f = scope.linear(plan, tape, f, &format!("{l}mlp.fc2"))?;
         x = tape.add(plan, x, f, &format!("wilor.{l}res2"))?;
     }
-    let gw = p(plan, "last_norm.weight")?;
-    let gb = p(plan, "last_norm.bias")?;
-    let y = tape.layernorm(plan, x, gw, gb, c.eps, "wilor.last_norm")?;
+    let y = scope.layernorm(plan, tape, x, "last_norm", c.eps)?;
     if pre == 0 {
         return Ok(y);
     }
